@@ -1,0 +1,5 @@
+import sys
+
+from applepheno.cli import main
+
+sys.exit(main())
