@@ -1,0 +1,295 @@
+"""Measuring the five phenotypes from detections and their depths (paper sections 2.6-2.7).
+
+Inputs are detections in full-resolution main-photo pixels, each with a depth (or none when its match
+was rejected). Every value carries a flag: measured, fallback (which one), or missing.
+
+Two places depart from the paper by default, each with the paper's recipe kept as an option:
+- a leaning trunk section of diameter d and length L fills a box of width L sin a + d cos a, so the
+  paper's width * cos(a) stays biased; by default the box's width and height are solved for d;
+- the whole-tree box is mostly background, so its own template match lands on whatever is behind the
+  tree; by default the tree is measured at the depth of its trunk and graft.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from applepheno.device.geometry import (
+    Intrinsics,
+    backproject_mm,
+    distance_mm,
+    inclination_deg,
+    ray_plane_point_mm,
+    trunk_diameter_from_box,
+    trunk_diameter_paper,
+)
+
+# Paper section 2.7: mean ground (graft) diameter over trunk diameter in its ground truth.
+GRAFT_TO_TRUNK_RATIO = 2.18
+
+MEASURED = "measured"
+MISSING = "missing"
+
+
+@dataclass(frozen=True)
+class MeasureOptions:
+    trunk_method: str = "box-solve"  # or "paper-cos"
+    tree_depth: str = "trunk"  # or "whole-tree" (the paper: the whole-tree box's own match)
+    surface_to_centre: bool = True  # matches see the near surface; add the radius for the centre depth
+    graft_to_trunk_ratio: float = GRAFT_TO_TRUNK_RATIO
+
+
+@dataclass
+class ObjectDepth:
+    """One detection with the depth found for it."""
+
+    index: int
+    cls_name: str
+    box: tuple[float, float, float, float]  # main-photo px
+    score: float
+    depth_mm: float | None  # own match, None when rejected
+    match_score: float | None = None
+    match_reason: str | None = None
+
+    @property
+    def center(self) -> tuple[float, float]:
+        x1, y1, x2, y2 = self.box
+        return ((x1 + x2) / 2, (y1 + y2) / 2)
+
+    @property
+    def width(self) -> float:
+        return self.box[2] - self.box[0]
+
+    @property
+    def height(self) -> float:
+        return self.box[3] - self.box[1]
+
+
+@dataclass
+class Value:
+    value_mm: float | None
+    flag: str
+    depth_mm: float | None = None
+    depth_source: str | None = None
+    detail: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        d = {"value_mm": None if self.value_mm is None else round(float(self.value_mm), 2), "flag": self.flag,
+             "depth_mm": None if self.depth_mm is None else round(float(self.depth_mm), 1),
+             "depth_source": self.depth_source}
+        d.update(self.detail)
+        return d
+
+
+@dataclass
+class FruitValue:
+    index: int
+    box: tuple[float, float, float, float]
+    horizontal: Value
+    vertical: Value
+
+    def as_dict(self) -> dict:
+        return {"index": self.index, "box": [round(v, 1) for v in self.box],
+                "horizontal": self.horizontal.as_dict(), "vertical": self.vertical.as_dict()}
+
+
+@dataclass
+class Phenotypes:
+    trunk_diameter: Value
+    ground_diameter: Value
+    tree_height: Value
+    fruits: list[FruitValue]
+    inclination_deg: float | None
+    tree_depth_mm: float | None
+    tree_depth_source: str | None
+
+    def as_dict(self) -> dict:
+        return {
+            "trunk_diameter": self.trunk_diameter.as_dict(),
+            "ground_diameter": self.ground_diameter.as_dict(),
+            "tree_height": self.tree_height.as_dict(),
+            "inclination_deg": None if self.inclination_deg is None else round(self.inclination_deg, 2),
+            "tree_depth_mm": None if self.tree_depth_mm is None else round(self.tree_depth_mm, 1),
+            "tree_depth_source": self.tree_depth_source,
+            "fruits": [f.as_dict() for f in self.fruits],
+        }
+
+
+def nearest_depth(obj: ObjectDepth, others: list[ObjectDepth],
+                  prefer: tuple[str, ...] = ()) -> tuple[float | None, str | None]:
+    """Section 2.7: a rejected match borrows the depth of the closest well-matched object.
+
+    Closest in the image; objects of the preferred classes win over others at any distance.
+    """
+    best = None
+    for o in others:
+        if o.index == obj.index or o.depth_mm is None or o.cls_name == "whole_tree":
+            continue
+        dist = math.dist(o.center, obj.center)
+        rank = (0 if o.cls_name in prefer else 1, dist)
+        if best is None or rank < best[0]:
+            best = (rank, o)
+    if best is None:
+        return None, None
+    o = best[1]
+    return o.depth_mm, f"fallback:depth-of-{o.cls_name}#{o.index}"
+
+
+def _depth_for(obj: ObjectDepth, objects: list[ObjectDepth],
+               prefer: tuple[str, ...]) -> tuple[float | None, str]:
+    if obj.depth_mm is not None:
+        return obj.depth_mm, f"own-match:{obj.cls_name}#{obj.index}"
+    depth, src = nearest_depth(obj, objects, prefer)
+    return depth, src or MISSING
+
+
+def _width_mm(cx: float, cy: float, width_px: float, depth_mm: float, cam: Intrinsics) -> float:
+    return distance_mm((cx - width_px / 2, cy), (cx + width_px / 2, cy), depth_mm, cam)
+
+
+def _height_mm(cx: float, cy: float, height_px: float, depth_mm: float, cam: Intrinsics) -> float:
+    return distance_mm((cx, cy - height_px / 2), (cx, cy + height_px / 2), depth_mm, cam)
+
+
+def _centre_depth(surface_depth_mm: float, size_per_depth: float, enabled: bool) -> float:
+    """Depth of a round object's centre (fruit, trunk axis) from the depth of its near surface.
+
+    The template match sees the near surface, D_s = D_c - size / 2, and size = D_c * size_per_depth,
+    so D_c = D_s / (1 - size_per_depth / 2).
+    """
+    return surface_depth_mm / (1.0 - size_per_depth / 2.0) if enabled else surface_depth_mm
+
+
+def measure_trunk(trunks: list[ObjectDepth], objects: list[ObjectDepth], cam: Intrinsics,
+                  opts: MeasureOptions) -> tuple[Value, float | None]:
+    if not trunks:
+        return Value(None, MISSING), None
+    order = sorted(trunks, key=lambda t: t.box[3], reverse=True)
+    lowest = order[0]
+    incl = inclination_deg(order[0].center, order[1].center) if len(order) > 1 else 0.0
+    if opts.trunk_method == "paper-cos":
+        d_px = trunk_diameter_paper(lowest.width, incl)
+    else:
+        d_px = trunk_diameter_from_box(lowest.width, lowest.height, incl)
+    depth, src = _depth_for(lowest, objects, prefer=("graft", "trunk"))
+    if depth is None:
+        return Value(None, MISSING, detail={"reason": "no depth for the trunk or any other object"}), incl
+    cx, cy = lowest.center
+    # Back-project rather than D * w / f: the rays of an off-centre trunk are not parallel to the axis.
+    ratio = _width_mm(cx, cy, d_px, 1.0, cam)  # mm of diameter per mm of depth
+    d_mm = _centre_depth(depth, ratio, opts.surface_to_centre) * ratio
+    flag = MEASURED if src.startswith("own-match") else src
+    return Value(d_mm, flag, depth, src, {"diameter_px": round(d_px, 2), "method": opts.trunk_method}), incl
+
+
+def measure_graft(grafts: list[ObjectDepth], objects: list[ObjectDepth], cam: Intrinsics,
+                  opts: MeasureOptions) -> Value:
+    if not grafts:
+        return Value(None, MISSING)
+    graft = max(grafts, key=lambda g: g.score)
+    depth, src = _depth_for(graft, objects, prefer=("trunk", "graft"))
+    if depth is None:
+        return Value(None, MISSING, detail={"reason": "no depth for the graft or any other object"})
+    cx, cy = graft.center
+    ratio = _width_mm(cx, cy, graft.width, 1.0, cam)
+    d_mm = _centre_depth(depth, ratio, opts.surface_to_centre) * ratio
+    flag = MEASURED if src.startswith("own-match") else src
+    return Value(d_mm, flag, depth, src, {"diameter_px": round(graft.width, 2)})
+
+
+def tree_depth(objects: list[ObjectDepth], opts: MeasureOptions) -> tuple[float | None, str | None]:
+    """Depth at which the whole tree is measured, and where it came from."""
+    if opts.tree_depth == "whole-tree":
+        trees = [o for o in objects if o.cls_name == "whole_tree" and o.depth_mm is not None]
+        if trees:
+            t = max(trees, key=lambda o: o.score)
+            return t.depth_mm, f"own-match:whole_tree#{t.index}"
+    stem = [o for o in objects if o.cls_name in ("trunk", "graft") and o.depth_mm is not None]
+    if stem:
+        depths = np.array([o.depth_mm for o in stem])
+        return float(np.median(depths)), "trunk+graft median (" + ",".join(
+            f"{o.cls_name}#{o.index}" for o in stem) + ")"
+    others = [o for o in objects if o.depth_mm is not None and o.cls_name != "whole_tree"]
+    if others:
+        return float(np.median([o.depth_mm for o in others])), "fallback:median-of-fruit"
+    trees = [o for o in objects if o.cls_name == "whole_tree" and o.depth_mm is not None]
+    if trees:
+        return trees[0].depth_mm, "fallback:whole-tree-match"
+    return None, None
+
+
+def measure_height(tree: ObjectDepth | None, depth_mm: float | None, depth_src: str | None, cam: Intrinsics,
+                   down: np.ndarray | None = None, anchor_px: tuple[float, float] | None = None) -> Value:
+    """Tree height: the whole-tree box from top to root, measured in the tree's vertical plane.
+
+    Without posture the plane faces the camera at the tree's depth (the paper's geometry). With the
+    gravity direction from capture.json the plane is vertical (it contains 'down'), passes through the
+    trunk and faces the camera's horizontal viewing direction, and the height is taken along gravity,
+    which removes the foreshortening of a pitched phone (paper Fig. 13).
+    """
+    if tree is None:
+        return Value(None, MISSING)
+    if depth_mm is None:
+        return Value(None, MISSING, detail={"reason": "no depth for the tree"})
+    x1, y1, x2, y2 = tree.box
+    cx = anchor_px[0] if anchor_px else (x1 + x2) / 2
+    if down is None:
+        h = distance_mm((cx, y1), (cx, y2), depth_mm, cam)
+        posture = "none"
+    else:
+        down = np.asarray(down, dtype=float) / np.linalg.norm(down)
+        ay = anchor_px[1] if anchor_px else (y1 + y2) / 2
+        anchor = backproject_mm(cx, ay, depth_mm, cam)
+        forward = np.array([0.0, 0.0, 1.0])
+        normal = forward - np.dot(forward, down) * down
+        normal /= np.linalg.norm(normal)
+        top = ray_plane_point_mm(cx, y1, cam, anchor, normal)
+        bottom = ray_plane_point_mm(cx, y2, cam, anchor, normal)
+        h = float(np.dot(bottom - top, down))
+        posture = "gravity"
+    flag = MEASURED if depth_src and not depth_src.startswith("fallback") else (depth_src or MISSING)
+    return Value(h, flag, depth_mm, depth_src, {"posture": posture, "height_px": round(y2 - y1, 1)})
+
+
+def measure_fruit(fruit: ObjectDepth, objects: list[ObjectDepth], cam: Intrinsics,
+                  opts: MeasureOptions) -> FruitValue:
+    depth, src = _depth_for(fruit, objects, prefer=("fruit",))
+    if depth is None:
+        missing = Value(None, MISSING, detail={"reason": "no depth"})
+        return FruitValue(fruit.index, fruit.box, missing, missing)
+    cx, cy = fruit.center
+    flag = MEASURED if src.startswith("own-match") else src
+    # Horizontal and vertical share the centre depth: the near surface sits half the *larger* size in front.
+    w_ratio = _width_mm(cx, cy, fruit.width, 1.0, cam)
+    h_ratio = _height_mm(cx, cy, fruit.height, 1.0, cam)
+    centre = _centre_depth(depth, max(w_ratio, h_ratio), opts.surface_to_centre)
+    return FruitValue(fruit.index, fruit.box, Value(centre * w_ratio, flag, depth, src),
+                      Value(centre * h_ratio, flag, depth, src))
+
+
+def measure_tree(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptions | None = None,
+                 down: np.ndarray | None = None) -> Phenotypes:
+    """All five phenotypes of one tree; `cam` are the full-resolution main-photo intrinsics."""
+    opts = opts or MeasureOptions()
+    trunks = [o for o in objects if o.cls_name == "trunk"]
+    grafts = [o for o in objects if o.cls_name == "graft"]
+    trunk, incl = measure_trunk(trunks, objects, cam, opts)
+    graft = measure_graft(grafts, objects, cam, opts)
+    ratio = opts.graft_to_trunk_ratio
+    if trunk.value_mm is None and graft.value_mm is not None:
+        trunk = Value(graft.value_mm / ratio, f"fallback:graft/{ratio}", graft.depth_mm, graft.depth_source)
+    if graft.value_mm is None and trunk.value_mm is not None:
+        graft = Value(trunk.value_mm * ratio, f"fallback:trunk*{ratio}", trunk.depth_mm, trunk.depth_source)
+    depth, src = tree_depth(objects, opts)
+    wholes = [o for o in objects if o.cls_name == "whole_tree"]
+    tree = max(wholes, key=lambda o: o.score) if wholes else None
+    anchor = None
+    if trunks or grafts:
+        low = max(trunks + grafts, key=lambda o: o.box[3])
+        anchor = low.center
+    height = measure_height(tree, depth, src, cam, down, anchor)
+    fruits = [measure_fruit(f, objects, cam, opts) for f in objects if f.cls_name == "fruit"]
+    return Phenotypes(trunk, graft, height, fruits, incl, depth, src)

@@ -1,0 +1,54 @@
+"""The main photo with boxes, depths and sizes drawn on it, for a person to check a result."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+COLOURS = {"fruit": (40, 40, 230), "graft": (230, 160, 30), "trunk": (40, 200, 40), "whole_tree": (0, 210, 250)}
+
+
+def draw_overlay(main_bgr: np.ndarray, result: dict, main_scale: float, max_side_px: int = 1600) -> np.ndarray:
+    """Draw `result` (TreeResult.as_dict()) on a copy of the main photo decoded at `main_scale`."""
+    s = min(1.0, max_side_px / max(main_bgr.shape[:2]))
+    img = cv2.resize(main_bgr, None, fx=s, fy=s, interpolation=cv2.INTER_AREA) if s < 1 else main_bgr.copy()
+    k = s * main_scale
+    thick = max(1, round(img.shape[1] / 600))
+    font = 0.35 + img.shape[1] / 2400
+    ph = result["phenotypes"]
+    fruit_by_index = {f["index"]: f for f in ph["fruits"]}
+    for i, det in enumerate(result["detections"]):
+        x1, y1, x2, y2 = (int(round(v * k)) for v in det["box_main_px"])
+        colour = COLOURS.get(det["class"], (255, 255, 255))
+        ok = det["match"] is not None and det["match"]["ok"]
+        cv2.rectangle(img, (x1, y1), (x2, y2), colour, thick if ok else max(1, thick // 2), cv2.LINE_AA)
+        label = det["class"]
+        if det["depth_mm"] is not None:
+            label += f" {det['depth_mm'] / 1000:.2f}m"
+        if i in fruit_by_index and fruit_by_index[i]["horizontal"]["value_mm"] is not None:
+            f = fruit_by_index[i]
+            label = f"{f['horizontal']['value_mm']:.0f}x{f['vertical']['value_mm']:.0f}mm"
+        cv2.putText(img, label, (x1, max(12, y1 - 3)), cv2.FONT_HERSHEY_SIMPLEX, font, colour, 1, cv2.LINE_AA)
+    lines = []
+    for key, title in (("trunk_diameter", "trunk"), ("ground_diameter", "ground"), ("tree_height", "height")):
+        v = ph[key]
+        shown = "-" if v["value_mm"] is None else f"{v['value_mm']:.0f} mm"
+        lines.append(f"{title}: {shown} ({v['flag']})")
+    depth = ph["tree_depth_mm"]
+    lines.append("tree depth: " + ("-" if depth is None else f"{depth / 1000:.2f} m"))
+    y = int(24 * font * 2)
+    for line in lines:
+        cv2.putText(img, line, (10, y), cv2.FONT_HERSHEY_SIMPLEX, font * 1.6, (0, 0, 0), thick + 2, cv2.LINE_AA)
+        cv2.putText(img, line, (10, y), cv2.FONT_HERSHEY_SIMPLEX, font * 1.6, (255, 255, 255), thick, cv2.LINE_AA)
+        y += int(30 * font * 1.6)
+    return img
+
+
+def write_overlay(path: Path, img: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    if not cv2.imwrite(str(tmp), img, [cv2.IMWRITE_JPEG_QUALITY, 90]):
+        raise OSError(f"{path}: could not write the overlay")
+    tmp.replace(path)

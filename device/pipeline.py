@@ -1,0 +1,205 @@
+"""One recorded pair in, five phenotypes out: the phone app's whole pipeline, torch-free.
+
+Stages (each timed): decode -> virtual focal -> detect -> match -> measure.
+The runtime reads main.jpg, ultrawide.jpg and capture.json; it never opens truth.json.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from applepheno.device import camera2
+from applepheno.device.matching import MatchResult, disparity_range_px, match_box
+from applepheno.device.measure import MeasureOptions, ObjectDepth, Phenotypes, measure_tree
+from applepheno.device.pair import RecordedPair, load_images, read_pair
+from applepheno.device.virtual_focal import (
+    VirtualPair,
+    choose_jpeg_reduction,
+    virtual_focal_fast,
+    virtual_focal_paper,
+    working_focal_px,
+)
+
+
+@dataclass(frozen=True)
+class PipelineOptions:
+    mode: str = "fast"  # virtual focal: "fast" (working focal) or "paper" (VFSF at main resolution)
+    upsample: float = 2.0  # fast mode: working focal = ultra-wide focal * upsample
+    depth_min_mm: float = 500.0
+    depth_max_mm: float = 10000.0
+    use_capture: bool = True  # rectify with capture.json's rotation and distortion when present
+    measure: MeasureOptions = field(default_factory=MeasureOptions)
+    calibration: object | None = None  # applepheno.device.calibration.Calibration
+    self_calibrate: bool = False
+
+
+@dataclass
+class Detected:
+    cls_name: str
+    score: float
+    box_main: tuple[float, float, float, float]
+    box_virtual: tuple[float, float, float, float]
+    match: MatchResult | None = None
+    depth_mm: float | None = None
+
+
+@dataclass
+class TreeResult:
+    pair_path: str
+    pair: RecordedPair
+    phenotypes: Phenotypes
+    detections: list[Detected]
+    timings_ms: dict[str, float]
+    virtual: dict
+    rectification: str
+    flags: list[str]
+
+    def as_dict(self) -> dict:
+        return {
+            "pair": self.pair_path,
+            "main": str(self.pair.main.path),
+            "ultrawide": str(self.pair.ultrawide.path),
+            "phone": self.pair.phone,
+            "geometry_source": self.pair.source,
+            "rectification": self.rectification,
+            "virtual_camera": self.virtual,
+            "warnings": list(self.pair.warnings),
+            "flags": self.flags,
+            "phenotypes": self.phenotypes.as_dict(),
+            "detections": [
+                {
+                    "class": d.cls_name,
+                    "score": round(d.score, 4),
+                    "box_main_px": [round(v, 1) for v in d.box_main],
+                    "depth_mm": None if d.depth_mm is None else round(d.depth_mm, 1),
+                    "match": None if d.match is None else {
+                        "ok": d.match.ok,
+                        "reason": d.match.reason,
+                        "disparity_px": None if d.match.disparity_px is None
+                        else round(d.match.disparity_px, 3),
+                        "score": round(d.match.score, 4),
+                        "second_score": round(d.match.second_score, 4),
+                    },
+                }
+                for d in self.detections
+            ],
+            "timings_ms": {k: round(v, 1) for k, v in self.timings_ms.items()},
+        }
+
+
+def _rectification(pair: RecordedPair, opts: PipelineOptions) -> tuple[np.ndarray | None, tuple | None, str]:
+    """Rotation (R_main_from_uw) and OpenCV distortion used to bring the ultra-wide into the main frame."""
+    rotation, distortion, how = None, None, "none (nominal profile geometry)"
+    if opts.use_capture and pair.rotation_main_from_ultrawide is not None:
+        rotation, how = pair.rotation_main_from_ultrawide, "capture.json"
+    if opts.calibration is not None:
+        rotation, how = opts.calibration.rotation_main_from_uw, f"calibration ({opts.calibration.source})"
+    kappa = pair.ultrawide.distortion if opts.use_capture else None
+    if kappa is not None and any(kappa):
+        distortion, _ = camera2.opencv_from_android_distortion(kappa)
+    return rotation, distortion, how
+
+
+def _virtual_pair(pair: RecordedPair, main_img, uw_img, main_dec, uw_dec, rotation, distortion,
+                  opts: PipelineOptions) -> VirtualPair:
+    if opts.mode == "paper":
+        return virtual_focal_paper(main_img, main_dec, uw_img, uw_dec, pair.baseline_mm, rotation, distortion)
+    focal = working_focal_px(pair.main.intrinsics, pair.ultrawide.intrinsics, opts.upsample)
+    return virtual_focal_fast(main_img, main_dec, uw_img, uw_dec, pair.baseline_mm, focal,
+                              main_native=pair.main.intrinsics, rotation=rotation, distortion=distortion)
+
+
+def decode_pair(pair: RecordedPair, opts: PipelineOptions):
+    """Decode both photos, the main one as small as the working focal allows, the two in parallel."""
+    if opts.mode == "paper":
+        main_reduce = 1
+    else:
+        focal = working_focal_px(pair.main.intrinsics, pair.ultrawide.intrinsics, opts.upsample)
+        target_w = pair.main.intrinsics.width_px * focal / pair.main.intrinsics.focal_px
+        main_reduce = choose_jpeg_reduction(pair.main.intrinsics.width_px, target_w)
+    return load_images(pair, main_reduce=main_reduce, uw_reduce=1, parallel=True)
+
+
+def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOptions | None = None,
+             phone: str | None = None, baseline_mm: float | None = None) -> TreeResult:
+    opts = opts or PipelineOptions()
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    pair = read_pair(pair_path, phone=phone, baseline_mm=baseline_mm)
+    main_img, uw_img, main_dec, uw_dec = decode_pair(pair, opts)
+    t1 = time.perf_counter()
+    timings["decode"] = (t1 - t0) * 1000
+
+    rotation, distortion, rect = _rectification(pair, opts)
+    vp = _virtual_pair(pair, main_img, uw_img, main_dec, uw_dec, rotation, distortion, opts)
+    if opts.self_calibrate:
+        from applepheno.device import calibration
+
+        est = calibration.refine_per_pair(vp.main, vp.camera.intrinsics, uw_img, uw_dec, pair.baseline_mm,
+                                          opts.calibration, prior_R=rotation)
+        if est.ok:
+            rotation, rect = est.R_main_from_uw, rect + " + per-pair self-calibration"
+            vp = _virtual_pair(pair, main_img, uw_img, main_dec, uw_dec, rotation, distortion, opts)
+        else:
+            rect += f" (self-calibration refused: {est.reason})"
+    t2 = time.perf_counter()
+    timings["virtual_focal"] = (t2 - t1) * 1000
+
+    cam = vp.camera
+    detections = detector(vp.main)
+    t3 = time.perf_counter()
+    timings["detect"] = (t3 - t2) * 1000
+
+    baseline = cam.baseline_length_mm
+    d_min, d_max = disparity_range_px(cam.focal_px, baseline, opts.depth_min_mm, opts.depth_max_mm)
+    offset_px = getattr(opts.calibration, "disparity_offset_px", 0.0) or 0.0
+    detected: list[Detected] = []
+    for det in detections:
+        x1, y1, x2, y2 = det.box
+        (mx1, my1), (mx2, my2) = cam.to_main_px([[x1, y1], [x2, y2]])
+        m = match_box(vp.main, vp.ultrawide, det.box, baseline_dir=cam.baseline_dir,
+                      min_disp_px=d_min, max_disp_px=d_max)
+        depth = None
+        if m.ok and m.disparity_px is not None:
+            # The calibration's offset is in the virtual pixels of its own working focal; scale it here.
+            calib_focal = getattr(opts.calibration, "focal_px", cam.focal_px)
+            disp = m.disparity_px - offset_px * cam.focal_px / calib_focal
+            depth = cam.focal_px * baseline / disp if disp > 0 else None
+        detected.append(Detected(det.name, det.score, (mx1, my1, mx2, my2), det.box, m, depth))
+    t4 = time.perf_counter()
+    timings["match"] = (t4 - t3) * 1000
+
+    objects = [
+        ObjectDepth(i, d.cls_name, d.box_main, d.score, d.depth_mm,
+                    None if d.match is None else d.match.score, None if d.match is None else d.match.reason)
+        for i, d in enumerate(detected)
+    ]
+    down = pair.gravity_main if opts.use_capture else None
+    phen = measure_tree(objects, pair.main.intrinsics, opts.measure, down)
+    t5 = time.perf_counter()
+    timings["measure"] = (t5 - t4) * 1000
+    timings["total"] = (t5 - t0) * 1000
+
+    flags = []
+    if not detected:
+        flags.append("no detections")
+    elif not any(d.depth_mm is not None for d in detected):
+        flags.append("every match rejected: the two photos may not show the same scene")
+    for name, val in (("trunk_diameter", phen.trunk_diameter), ("ground_diameter", phen.ground_diameter),
+                      ("tree_height", phen.tree_height)):
+        if val.value_mm is None:
+            flags.append(f"{name} missing")
+    virtual = {
+        "mode": cam.mode,
+        "focal_px": round(cam.focal_px, 2),
+        "size_px": [cam.intrinsics.width_px, cam.intrinsics.height_px],
+        "baseline_mm": [round(b, 3) for b in cam.baseline_mm],
+        "main_scale": round(cam.main_scale, 5),
+        "disparity_range_px": [round(d_min, 2), round(d_max, 2)],
+        "vfsf": round(pair.vfsf, 4),
+    }
+    return TreeResult(str(pair_path), pair, phen, detected, timings, virtual, rect, flags)

@@ -1,0 +1,112 @@
+"""Writing results: one CSV row per tree, one per fruit, one JSON per tree; nothing half-written.
+
+Every file is written to a temporary name beside its target and moved into place, so an interrupted or
+failed batch never leaves a truncated CSV that looks complete.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from pathlib import Path
+
+TREE_COLUMNS = [
+    "tree", "status", "error", "phone", "geometry_source", "rectification",
+    "trunk_diameter_mm", "trunk_diameter_flag", "ground_diameter_mm", "ground_diameter_flag",
+    "tree_height_mm", "tree_height_flag", "tree_depth_mm", "tree_depth_source", "inclination_deg",
+    "n_fruit", "fruit_horizontal_mean_mm", "fruit_vertical_mean_mm", "n_fruit_measured",
+    "flags", "total_ms",
+]
+FRUIT_COLUMNS = ["tree", "fruit", "x1", "y1", "x2", "y2", "horizontal_mm", "vertical_mm", "depth_mm", "flag"]
+
+
+def write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", newline="") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _fmt(v: float | None, nd: int = 2) -> str:
+    return "" if v is None else f"{v:.{nd}f}"
+
+
+def tree_row(name: str, result: dict | None, error: str | None = None) -> dict:
+    if result is None:
+        return {"tree": name, "status": "failed", "error": error or "", **{c: "" for c in TREE_COLUMNS[3:]}}
+    ph = result["phenotypes"]
+    fruits = ph["fruits"]
+    measured = [f for f in fruits if f["horizontal"]["value_mm"] is not None]
+
+    def mean(key: str) -> str:
+        vals = [f[key]["value_mm"] for f in measured]
+        return _fmt(sum(vals) / len(vals)) if vals else ""
+
+    return {
+        "tree": name, "status": "ok", "error": "",
+        "phone": result.get("phone") or "", "geometry_source": result["geometry_source"],
+        "rectification": result["rectification"],
+        "trunk_diameter_mm": _fmt(ph["trunk_diameter"]["value_mm"]),
+        "trunk_diameter_flag": ph["trunk_diameter"]["flag"],
+        "ground_diameter_mm": _fmt(ph["ground_diameter"]["value_mm"]),
+        "ground_diameter_flag": ph["ground_diameter"]["flag"],
+        "tree_height_mm": _fmt(ph["tree_height"]["value_mm"]),
+        "tree_height_flag": ph["tree_height"]["flag"],
+        "tree_depth_mm": _fmt(ph["tree_depth_mm"], 1), "tree_depth_source": ph["tree_depth_source"] or "",
+        "inclination_deg": _fmt(ph["inclination_deg"]),
+        "n_fruit": len(fruits), "fruit_horizontal_mean_mm": mean("horizontal"),
+        "fruit_vertical_mean_mm": mean("vertical"), "n_fruit_measured": len(measured),
+        "flags": "; ".join(result["flags"]), "total_ms": _fmt(result["timings_ms"].get("total"), 1),
+    }
+
+
+def fruit_rows(name: str, result: dict) -> list[dict]:
+    rows = []
+    for f in result["phenotypes"]["fruits"]:
+        x1, y1, x2, y2 = f["box"]
+        rows.append({"tree": name, "fruit": f["index"], "x1": x1, "y1": y1, "x2": x2, "y2": y2,
+                     "horizontal_mm": _fmt(f["horizontal"]["value_mm"]),
+                     "vertical_mm": _fmt(f["vertical"]["value_mm"]),
+                     "depth_mm": _fmt(f["horizontal"]["depth_mm"], 1), "flag": f["horizontal"]["flag"]})
+    return rows
+
+
+def csv_text(rows: list[dict], columns: list[str]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def fruits_csv_path(results_csv: Path) -> Path:
+    return results_csv.with_name(results_csv.stem + "_fruits.csv")
+
+
+def json_dir(results_csv: Path) -> Path:
+    return results_csv.with_name(results_csv.stem + "_trees")
+
+
+def write_tree_json(results_csv: Path, name: str, result: dict) -> Path:
+    path = json_dir(results_csv) / f"{name}.json"
+    write_atomic(path, json.dumps(result, indent=1))
+    return path
+
+
+def write_tables(results_csv: Path, tree_rows: list[dict], fruits: list[dict]) -> None:
+    write_atomic(results_csv, csv_text(tree_rows, TREE_COLUMNS))
+    write_atomic(fruits_csv_path(results_csv), csv_text(fruits, FRUIT_COLUMNS))
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
