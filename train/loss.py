@@ -1,0 +1,127 @@
+"""The YOLOv5 loss: shape-ratio anchor matching with neighbouring cells, CIoU box, BCE objectness and class.
+
+Constants follow Ultralytics YOLOv5 (utils/loss.py, data/hyps/hyp.scratch-low.yaml, train.py):
+  * a target matches an anchor when max(w/aw, aw/w, h/ah, ah/h) < anchor_t (4.0);
+  * besides its own cell a target is assigned to the two neighbouring cells nearest its centre (offset 0.5
+    on each axis, so each target lands on 3 cells), which the (2*sigmoid - 0.5) xy decode can reach;
+  * box loss 1 - CIoU; objectness target = CIoU clamped at 0 (gr = 1.0 IoU ratio); BCE with logits;
+  * per-level objectness weights balance = [4.0, 1.0, 0.4] for P3, P4, P5;
+  * gains box 0.05 * 3/nl, cls 0.5 * nc/80 * 3/nl, obj 1.0 * (imgsz/640)^2 * 3/nl;
+  * the total is multiplied by the batch size (the losses are means), like YOLOv5.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn as nn
+
+from applepheno.train.boxes import ciou_xywh
+
+NEIGHBOUR_OFFSET = 0.5
+GR = 1.0  # objectness target = (1 - gr) + gr * IoU
+
+
+@dataclass
+class LevelTargets:
+    """Targets assigned to one detection level; all tensors have one row per (target, anchor, cell)."""
+
+    image: torch.Tensor  # image index in the batch
+    anchor: torch.Tensor  # anchor index 0..na-1
+    gj: torch.Tensor  # cell row
+    gi: torch.Tensor  # cell column
+    box: torch.Tensor  # (n, 4) x, y offset from the cell corner and w, h, in grid units
+    cls: torch.Tensor  # class id
+    anchor_wh: torch.Tensor  # (n, 2) the anchor's w, h in grid units
+
+
+class YoloLoss:
+    def __init__(self, anchors_grid: torch.Tensor, nc: int, hyp: dict, imgsz: int):
+        """anchors_grid: (nl, na, 2) anchors in grid units of their level (Model.anchors_grid)."""
+        self.anchors = anchors_grid
+        self.nl, self.na = anchors_grid.shape[:2]
+        self.nc = nc
+        self.anchor_t = float(hyp.get("anchor_t", 4.0))
+        self.balance = {3: [4.0, 1.0, 0.4]}.get(self.nl, [4.0, 1.0, 0.25, 0.06, 0.02])
+        level_scale = 3 / self.nl
+        self.box_gain = float(hyp.get("box", 0.05)) * level_scale
+        self.cls_gain = float(hyp.get("cls", 0.5)) * nc / 80 * level_scale
+        self.obj_gain = float(hyp.get("obj", 1.0)) * (imgsz / 640) ** 2 * level_scale
+        eps = float(hyp.get("label_smoothing", 0.0))
+        self.cls_pos, self.cls_neg = 1.0 - 0.5 * eps, 0.5 * eps
+        dev = anchors_grid.device
+        cls_pw = torch.tensor([float(hyp.get("cls_pw", 1.0))], device=dev)
+        obj_pw = torch.tensor([float(hyp.get("obj_pw", 1.0))], device=dev)
+        self.bce_cls = nn.BCEWithLogitsLoss(pos_weight=cls_pw)
+        self.bce_obj = nn.BCEWithLogitsLoss(pos_weight=obj_pw)
+
+    def __call__(self, raw: list[torch.Tensor], targets: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """raw: the model's head maps; targets: (n, 6) rows of image, class, x, y, w, h (normalised).
+
+        Returns the loss to backpropagate (scaled by batch size) and the detached (box, obj, cls) parts.
+        """
+        dev = raw[0].device
+        lbox, lobj, lcls = (torch.zeros(1, device=dev) for _ in range(3))
+        assigned = self.build_targets(raw, targets)
+        bs = raw[0].shape[0]
+        for level, (r, t) in enumerate(zip(raw, assigned)):
+            _, _, ny, nx = r.shape
+            p = r.view(bs, self.na, 5 + self.nc, ny, nx).permute(0, 1, 3, 4, 2)
+            tobj = torch.zeros(p.shape[:4], dtype=p.dtype, device=dev)
+            n = len(t.image)
+            if n:
+                ps = p[t.image, t.anchor, t.gj, t.gi].float()
+                pxy = ps[:, :2].sigmoid() * 2 - 0.5
+                pwh = (ps[:, 2:4].sigmoid() * 2) ** 2 * t.anchor_wh
+                iou = ciou_xywh(torch.cat((pxy, pwh), 1), t.box)
+                lbox += (1.0 - iou).mean()
+                tobj[t.image, t.anchor, t.gj, t.gi] = ((1.0 - GR) + GR * iou.detach().clamp(0)).to(tobj.dtype)
+                if self.nc > 1:  # a single class is decided by objectness alone
+                    tcls = torch.full_like(ps[:, 5:], self.cls_neg)
+                    tcls[torch.arange(n, device=dev), t.cls] = self.cls_pos
+                    lcls += self.bce_cls(ps[:, 5:], tcls)
+            lobj += self.bce_obj(p[..., 4].float(), tobj.float()) * self.balance[level]
+        lbox, lobj, lcls = lbox * self.box_gain, lobj * self.obj_gain, lcls * self.cls_gain
+        return (lbox + lobj + lcls) * bs, torch.cat((lbox, lobj, lcls)).detach()
+
+    def build_targets(self, raw: list[torch.Tensor], targets: torch.Tensor) -> list[LevelTargets]:
+        dev = targets.device
+        nt = targets.shape[0]
+        anchor_idx = torch.arange(self.na, device=dev).float().view(self.na, 1).repeat(1, nt)
+        # (na, nt, 7): every target once per anchor, with the anchor index appended
+        t_all = torch.cat((targets.repeat(self.na, 1, 1), anchor_idx[..., None]), 2)
+        g = NEIGHBOUR_OFFSET
+        # own cell, then left, up, right, down (in that order the offsets are subtracted from the centre)
+        offsets = torch.tensor([[0, 0], [1, 0], [0, 1], [-1, 0], [0, -1]], device=dev).float() * g
+        out = []
+        for level, r in enumerate(raw):
+            ny, nx = r.shape[-2:]
+            anchors = self.anchors[level].to(dev)
+            gain = torch.ones(7, device=dev)
+            gain[2:6] = torch.tensor([nx, ny, nx, ny], device=dev, dtype=torch.float32)
+            t = t_all * gain  # xywh in grid units
+            if nt:
+                ratio = t[..., 4:6] / anchors[:, None]
+                t = t[torch.max(ratio, 1 / ratio).max(2)[0] < self.anchor_t]
+                gxy = t[:, 2:4]
+                gxy_inv = gain[[2, 3]] - gxy
+                # a neighbour is used when the centre lies in the near half of the cell, not on the border
+                left, up = ((gxy % 1 < g) & (gxy > 1)).T
+                right, down = ((gxy_inv % 1 < g) & (gxy_inv > 1)).T
+                pick = torch.stack((torch.ones_like(left), left, up, right, down))
+                t = t.repeat((5, 1, 1))[pick]
+                off = (torch.zeros_like(gxy)[None] + offsets[:, None])[pick]
+            else:
+                t = t_all[0]
+                off = torch.zeros_like(t[:, 2:4])
+            gxy, gwh = t[:, 2:4], t[:, 4:6]
+            gij = (gxy - off).long()
+            gi, gj = gij[:, 0].clamp(0, nx - 1), gij[:, 1].clamp(0, ny - 1)
+            a = t[:, 6].long()
+            out.append(LevelTargets(
+                image=t[:, 0].long(), anchor=a, gj=gj, gi=gi,
+                box=torch.cat((gxy - torch.stack((gi, gj), 1), gwh), 1),
+                cls=t[:, 1].long(), anchor_wh=anchors[a],
+            ))
+        return out

@@ -1,0 +1,388 @@
+"""The training loop: SGD with warm-up and a linear/cosine schedule, EMA, AMP on CUDA, DDP under torchrun.
+
+Run outputs (save_dir = project/name, default runs/train/exp, numbered exp2, exp3.. when taken):
+    weights/last.pt   full checkpoint after every epoch (written atomically; resume from it)
+    weights/best.pt   the epoch with the best fitness = 0.1*mAP@0.5 + 0.9*mAP@0.5:0.95 (YOLOv5's rule),
+                      stripped to fp16 EMA weights when training ends
+    results.csv       one row per epoch, flushed as it is written
+    results.png       loss and mAP curves (paper Fig. 11); PR_curve.png per-class P-R of best.pt (Fig. 12)
+    val_best.txt      the per-class table of best.pt; args.yaml the full configuration
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import math
+import os
+import random
+import sys
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn as nn
+import yaml
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, DistributedSampler
+from tqdm import tqdm
+
+from applepheno.errors import UserError
+from applepheno.train.data import YoloDataset, batch_to_float, collate, load_data_config, seed_worker
+from applepheno.train.loss import YoloLoss
+from applepheno.train.model import (
+    DEFAULT_YAML,
+    Model,
+    load_checkpoint,
+    read_checkpoint,
+    save_checkpoint,
+    strip_checkpoint,
+    unwrap,
+)
+from applepheno.train.plots import plot_pr_curves, plot_results
+from applepheno.train.val import NmsSettings, evaluate, format_metrics, make_loader
+
+DEFAULT_HYP = Path(__file__).with_name("hyp.paper.yaml")
+RESULT_COLUMNS = ["epoch", "train/box_loss", "train/obj_loss", "train/cls_loss", "metrics/precision",
+                  "metrics/recall", "metrics/mAP_0.5", "metrics/mAP_0.5:0.95", "val/box_loss", "val/obj_loss",
+                  "val/cls_loss", "x/lr0", "x/lr1", "x/lr2", "time_s"]
+
+
+@dataclass
+class TrainConfig:
+    data: str = ""  # dataset folder with data.yaml, or the YAML
+    epochs: int = 100
+    imgsz: int = 640
+    batch: int | None = None  # None: the hyp file's `batch` (Table 1: 4)
+    variant: str = "s"  # n, s, m, l, x scale of the model YAML
+    model_yaml: str = str(DEFAULT_YAML)
+    hyp: str = str(DEFAULT_HYP)
+    hyp_set: dict = field(default_factory=dict)  # overrides of hyp keys
+    cos_lr: bool = False  # cosine instead of linear lr decay (YOLOv5's default is linear)
+    device: str = ""  # "" = CUDA if present else CPU; "cpu"; "0" / "cuda:0"
+    workers: int = 2
+    cache: bool = True  # keep the resized images in RAM
+    project: str = "runs/train"
+    name: str = "exp"
+    exist_ok: bool = False
+    seed: int = 0
+    val_batch: int = 8
+    weights: str = ""  # start from this checkpoint's weights (fine-tuning), not a resume
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        known = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in known})
+
+
+def config_for_resume(last_pt: str | Path, overrides: dict | None = None) -> TrainConfig:
+    """The configuration saved in a last.pt, with the given fields replaced (e.g. device, workers, epochs)."""
+    args = dict(read_checkpoint(last_pt).get("train_args") or {})
+    args.update({k: v for k, v in (overrides or {}).items() if v is not None})
+    return TrainConfig.from_dict(args)
+
+
+def load_hyp(path: str | Path, overrides: dict | None = None) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: no such hyperparameter file")
+    hyp = yaml.safe_load(path.read_text()) or {}
+    for k, v in (overrides or {}).items():
+        if k not in hyp:
+            raise UserError(f"{path}: unknown hyperparameter {k!r} (known: {', '.join(sorted(hyp))})")
+        hyp[k] = type(hyp[k])(v) if not isinstance(hyp[k], bool) else str(v).lower() in ("1", "true", "yes")
+    return hyp
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def select_device(spec: str, local_rank: int = -1) -> torch.device:
+    spec = (spec or "").lower().strip()
+    if spec == "cpu":
+        return torch.device("cpu")
+    if spec in ("", "cuda") and not torch.cuda.is_available():
+        return torch.device("cpu")
+    if not torch.cuda.is_available():
+        raise UserError(f"--device {spec}: CUDA is not available on this machine")
+    if local_rank >= 0:
+        return torch.device("cuda", local_rank)
+    index = spec.replace("cuda:", "") or "0"
+    return torch.device("cuda", int(index))
+
+
+def increment_dir(path: Path, exist_ok: bool) -> Path:
+    if exist_ok or not path.exists():
+        return path
+    for n in range(2, 10000):
+        p = path.with_name(f"{path.name}{n}")
+        if not p.exists():
+            return p
+    raise UserError(f"{path}: too many runs with this name")
+
+
+class ModelEMA:
+    """Exponential moving average of the weights; the ramp keeps early averages from lagging the model."""
+
+    def __init__(self, model: nn.Module, decay: float = 0.9999, tau: float = 2000.0, updates: int = 0):
+        self.ema = copy.deepcopy(unwrap(model)).eval()
+        self.decay, self.tau, self.updates = decay, tau, updates
+        for p in self.ema.parameters():
+            p.requires_grad_(False)
+
+    @torch.no_grad()
+    def update(self, model: nn.Module) -> None:
+        self.updates += 1
+        d = self.decay * (1 - math.exp(-self.updates / self.tau))
+        msd = unwrap(model).state_dict()
+        for k, v in self.ema.state_dict().items():
+            if v.dtype.is_floating_point:
+                v.mul_(d).add_(msd[k].detach(), alpha=1 - d)
+
+
+def make_optimizer(model: nn.Module, hyp: dict, weight_decay: float) -> torch.optim.SGD:
+    """Three groups as YOLOv5: biases (no decay, own warm-up lr), weights (decay), BatchNorm weights (none)."""
+    biases, weights, bn = [], [], []
+    for module in model.modules():
+        for name, p in module.named_parameters(recurse=False):
+            if name == "bias":
+                biases.append(p)
+            elif isinstance(module, nn.BatchNorm2d):
+                bn.append(p)
+            else:
+                weights.append(p)
+    opt = torch.optim.SGD(biases, lr=hyp["lr0"], momentum=hyp["momentum"], nesterov=True)
+    opt.add_param_group({"params": weights, "weight_decay": weight_decay})
+    opt.add_param_group({"params": bn, "weight_decay": 0.0})
+    for g in opt.param_groups:
+        g["initial_lr"] = hyp["lr0"]
+    return opt
+
+
+def lr_lambda(cos_lr: bool, epochs: int, lrf: float):
+    if cos_lr:
+        return lambda x: ((1 - math.cos(x * math.pi / epochs)) / 2) * (lrf - 1) + 1
+    return lambda x: (1 - x / epochs) * (1.0 - lrf) + lrf
+
+
+def ddp_env() -> tuple[int, int, int]:
+    """(rank, local_rank, world_size) as torchrun sets them; (-1, -1, 1) in a plain process."""
+    return (int(os.environ.get("RANK", -1)), int(os.environ.get("LOCAL_RANK", -1)),
+            int(os.environ.get("WORLD_SIZE", 1)))
+
+
+def make_checkpoint(model: nn.Module, ema: ModelEMA, optimizer, cfg: TrainConfig, hyp: dict, epoch: int,
+                    best_fitness: float) -> dict:
+    net = unwrap(model)
+    return {
+        "model_yaml": net.yaml,
+        "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
+        "names": list(net.names),
+        "imgsz": cfg.imgsz,
+        "epoch": epoch,
+        "best_fitness": float(best_fitness),
+        "optimizer": optimizer.state_dict(),
+        "ema": {"state_dict": {k: v.detach().clone() for k, v in ema.ema.state_dict().items()},
+                "updates": ema.updates},
+        "train_args": {**asdict(cfg), "hyp_resolved": hyp},
+    }
+
+
+def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
+    """Train and return the run folder. With `resume`, continue the run of that last.pt in its folder."""
+    rank, local_rank, world = ddp_env()
+    main_proc = rank in (-1, 0)
+    ckpt = None
+    if resume:
+        ckpt = read_checkpoint(resume)
+        if ckpt.get("optimizer") is None:
+            raise UserError(f"{resume}: a stripped checkpoint cannot be resumed (use weights/last.pt)")
+        save_dir = Path(resume).resolve().parent.parent
+    else:
+        save_dir = increment_dir(Path(cfg.project) / cfg.name, cfg.exist_ok)
+    device = select_device(cfg.device, local_rank)
+    if world > 1:
+        if device.type == "cuda":
+            torch.cuda.set_device(device)
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    seed_everything(cfg.seed + max(rank, 0))
+    hyp = load_hyp(cfg.hyp, cfg.hyp_set)
+    batch = int(cfg.batch or hyp.get("batch", 4))
+    data = load_data_config(cfg.data)
+    wdir = save_dir / "weights"
+    if main_proc:
+        wdir.mkdir(parents=True, exist_ok=True)
+        (save_dir / "args.yaml").write_text(yaml.safe_dump({**asdict(cfg), "hyp_resolved": hyp}, sort_keys=False))
+        print(f"training {data.yaml_path} -> {save_dir.resolve()} (results.csv, weights/last.pt, weights/best.pt)")
+
+    model_yaml = ckpt["model_yaml"] if ckpt else cfg.model_yaml
+    model = Model(model_yaml, nc=data.nc, variant=None if ckpt else cfg.variant, names=data.names,
+                  verbose=main_proc).to(device)
+    if cfg.weights and not ckpt:
+        src = load_checkpoint(cfg.weights)
+        sd = {k: v for k, v in src.state_dict().items() if k in model.state_dict()
+              and v.shape == model.state_dict()[k].shape}
+        model.load_state_dict(sd, strict=False)
+        if main_proc:
+            print(f"initialised {len(sd)}/{len(model.state_dict())} tensors from {cfg.weights}")
+
+    nl = model.detect.nl
+    loss_fn = YoloLoss(model.anchors_grid, data.nc, hyp, cfg.imgsz)
+    nbs = int(hyp.get("nbs", 64))
+    accumulate = max(round(nbs / (batch * world)), 1)
+    weight_decay = hyp["weight_decay"] * batch * world * accumulate / nbs
+    optimizer = make_optimizer(model, hyp, weight_decay)
+    lf = lr_lambda(cfg.cos_lr, cfg.epochs, hyp["lrf"])
+    ema = ModelEMA(model, decay=float(hyp.get("ema_decay", 0.9999))) if main_proc else None
+    start_epoch, best_fitness = 0, 0.0
+    if ckpt:
+        model.load_state_dict({k: v.float() for k, v in ckpt["state_dict"].items()})
+        optimizer.load_state_dict(ckpt["optimizer"])
+        if ema is not None and ckpt.get("ema"):
+            ema.ema.load_state_dict({k: v.float() for k, v in ckpt["ema"]["state_dict"].items()})
+            ema.updates = int(ckpt["ema"]["updates"])
+        start_epoch, best_fitness = int(ckpt["epoch"]) + 1, float(ckpt["best_fitness"])
+        if main_proc:
+            print(f"resuming {resume} from epoch {start_epoch} of {cfg.epochs} (best fitness {best_fitness:.4f})")
+            truncate_results(save_dir / "results.csv", ckpt["epoch"])
+
+    # data: every epoch a fresh permutation seeded by (seed, epoch), so a resumed run sees the same order
+    train_ds = YoloDataset(data.train, data.nc, cfg.imgsz, augment=True, hyp=hyp, cache=cfg.cache, seed=cfg.seed)
+    sampler = DistributedSampler(train_ds, num_replicas=world, rank=max(rank, 0), shuffle=True, seed=cfg.seed)
+    workers = min(cfg.workers, os.cpu_count() or 1)
+    loader = DataLoader(train_ds, batch_size=batch, sampler=sampler, num_workers=workers, collate_fn=collate,
+                        worker_init_fn=seed_worker, pin_memory=device.type == "cuda", drop_last=False,
+                        persistent_workers=workers > 0)
+    val_loader = make_loader(data.val, data.nc, cfg.imgsz, cfg.val_batch, workers, cache=cfg.cache) \
+        if main_proc else None
+    if world > 1:
+        model = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+
+    nb = len(loader)
+    nw = max(round(hyp["warmup_epochs"] * nb), 100) if hyp["warmup_epochs"] > 0 else 0
+    use_amp = device.type == "cuda"
+    scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
+    nms = NmsSettings()
+    last_opt_step = start_epoch * nb - 1
+    if main_proc:
+        print(f"{len(train_ds)} train / {len(data.val)} val images, imgsz {cfg.imgsz}, batch {batch} x {world} "
+              f"(accumulate {accumulate} -> nominal {nbs}), {cfg.epochs} epochs, device {device}, "
+              f"{'AMP' if use_amp else 'fp32'}, {'cosine' if cfg.cos_lr else 'linear'} lr, {nl} levels")
+        if start_epoch >= cfg.epochs:
+            print(f"nothing to do: {cfg.epochs} epochs already done")
+
+    for epoch in range(start_epoch, cfg.epochs):
+        t0 = time.time()
+        model.train()
+        sampler.set_epoch(epoch)
+        train_ds.set_epoch(epoch)
+        for g in optimizer.param_groups:
+            g["lr"] = g["initial_lr"] * lf(epoch)
+        mloss = torch.zeros(3, device=device)
+        bar = tqdm(loader, total=nb, disable=not main_proc, desc=f"{epoch + 1}/{cfg.epochs}",
+                   mininterval=1.0 if sys.stderr.isatty() else 30.0, file=sys.stderr)
+        optimizer.zero_grad()
+        for i, (imgs, targets, _) in enumerate(bar):
+            ni = i + nb * epoch
+            x = batch_to_float(imgs, device)
+            targets = targets.to(device)
+            if ni <= nw:  # warm-up: lr from 0 (bias: warmup_bias_lr) and momentum ramp linearly
+                xi = [0, nw]
+                accumulate = max(1, round(np.interp(ni, xi, [1, nbs / (batch * world)])))
+                for j, g in enumerate(optimizer.param_groups):
+                    start = hyp["warmup_bias_lr"] if j == 0 else 0.0
+                    g["lr"] = float(np.interp(ni, xi, [start, g["initial_lr"] * lf(epoch)]))
+                    g["momentum"] = float(np.interp(ni, xi, [hyp["warmup_momentum"], hyp["momentum"]]))
+            with torch.autocast(device_type=device.type, enabled=use_amp):
+                raw = model(x)
+            loss, items = loss_fn([r.float() for r in raw], targets)
+            if world > 1:
+                loss = loss * world  # DDP averages gradients over processes; YOLOv5 sums them
+            if not torch.isfinite(loss):
+                raise RuntimeError(f"non-finite loss {items.tolist()} at epoch {epoch} batch {i}")
+            scaler.scale(loss).backward()
+            if ni - last_opt_step >= accumulate:
+                scaler.unscale_(optimizer)
+                nn.utils.clip_grad_norm_(model.parameters(), max_norm=float(hyp.get("grad_clip", 10.0)))
+                scaler.step(optimizer)
+                scaler.update()
+                optimizer.zero_grad()
+                if ema is not None:
+                    ema.update(model)
+                last_opt_step = ni
+            mloss = (mloss * i + items) / (i + 1)
+            if main_proc:
+                bar.set_postfix(box=f"{mloss[0]:.4f}", obj=f"{mloss[1]:.4f}", cls=f"{mloss[2]:.4f}",
+                                n=int(targets.shape[0]), refresh=False)
+        bar.close()
+        lrs = [g["lr"] for g in optimizer.param_groups]
+
+        if main_proc:
+            metrics, val_loss = evaluate(ema.ema, val_loader, device, nms, loss_fn=loss_fn)
+            fit = metrics.fitness
+            row = [epoch, *mloss.tolist(), metrics.mp, metrics.mr, metrics.map50, metrics.map, *val_loss.tolist(),
+                   *lrs, time.time() - t0]
+            append_result(save_dir / "results.csv", row)
+            improved = fit > best_fitness or epoch == 0
+            best_fitness = max(best_fitness, fit)
+            state = make_checkpoint(model, ema, optimizer, cfg, hyp, epoch, best_fitness)
+            if improved:
+                save_checkpoint(state, wdir / "best.pt")
+            save_checkpoint(state, wdir / "last.pt")
+            print(f"epoch {epoch + 1}/{cfg.epochs}: loss box {mloss[0]:.4f} obj {mloss[1]:.4f} cls {mloss[2]:.4f}"
+                  f" | P {metrics.mp:.3f} R {metrics.mr:.3f} mAP50 {metrics.map50:.4f} mAP50-95 {metrics.map:.4f}"
+                  f"{' *best*' if improved else ''} | {time.time() - t0:.0f}s", flush=True)
+
+    if main_proc and (wdir / "best.pt").exists() and start_epoch < cfg.epochs:
+        finish(save_dir, data, cfg, device, nms)
+    if world > 1:
+        dist.destroy_process_group()
+    return save_dir
+
+
+def finish(save_dir: Path, data, cfg: TrainConfig, device: torch.device, nms: NmsSettings) -> None:
+    """Plots, the final validation of best.pt, and best.pt stripped to its fp16 shipping form."""
+    wdir = save_dir / "weights"
+    plot_results(save_dir / "results.csv", save_dir / "results.png")
+    best = load_checkpoint(wdir / "best.pt", device)
+    loader = make_loader(data.val, data.nc, cfg.imgsz, cfg.val_batch, 0)
+    metrics, _ = evaluate(best, loader, device, nms)
+    table = format_metrics(metrics, nms)
+    (save_dir / "val_best.txt").write_text(f"{wdir / 'best.pt'} on {data.yaml_path} (val split)\n{table}\n")
+    plot_pr_curves(metrics, save_dir / "PR_curve.png", title=f"P-R curves, best.pt ({save_dir.name})")
+    strip_checkpoint(wdir / "best.pt")
+    print(table)
+    print(f"results in {save_dir.resolve()}: weights/best.pt (fp16), weights/last.pt, results.csv, "
+          "results.png, PR_curve.png, val_best.txt")
+
+
+def append_result(path: Path, row: list[float]) -> None:
+    new = not path.exists()
+    with open(path, "a", newline="") as f:
+        w = csv.writer(f)
+        if new:
+            w.writerow(RESULT_COLUMNS)
+        w.writerow([row[0], *(f"{v:.6g}" for v in row[1:])])
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def truncate_results(path: Path, last_epoch: int) -> None:
+    """Drop rows of epochs after the checkpoint (written before a kill, then redone on resume)."""
+    if not path.exists():
+        return
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        return
+    keep = [rows[0]] + [r for r in rows[1:] if r and int(float(r[0])) <= last_epoch]
+    tmp = path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as f:
+        csv.writer(f).writerows(keep)
+    os.replace(tmp, path)
