@@ -1,0 +1,133 @@
+"""Measuring on hand-made detections: geometry, fallbacks and flags."""
+
+import math
+
+import numpy as np
+import pytest
+
+from applepheno.device.geometry import Intrinsics, project_px
+from applepheno.device.measure import MeasureOptions, ObjectDepth, measure_tree
+
+CAM = Intrinsics(focal_px=3000.0, cx_px=1499.5, cy_px=1999.5, width_px=3000, height_px=4000)
+
+
+def sphere_box(centre_mm, diameter_h_mm, diameter_v_mm, cam=CAM):
+    """Exact image box of an ellipsoid-ish fruit facing the camera (silhouette of its extremes)."""
+    x, y, z = centre_mm
+    pts = np.array([[x - diameter_h_mm / 2, y, z], [x + diameter_h_mm / 2, y, z],
+                    [x, y - diameter_v_mm / 2, z], [x, y + diameter_v_mm / 2, z]])
+    px = project_px(pts, cam)
+    return (px[0, 0], px[2, 1], px[1, 0], px[3, 1])
+
+
+def leaning_section_box(bottom_mm, length_mm, diameter_mm, lean_deg, cam=CAM):
+    """Box of a cylinder section of diameter d leaning by `lean_deg` in the image plane, at one depth."""
+    a = math.radians(lean_deg)
+    axis = np.array([math.sin(a), -math.cos(a), 0.0])
+    perp = np.array([math.cos(a), math.sin(a), 0.0])
+    b = np.asarray(bottom_mm, float)
+    corners = [b + s * perp * diameter_mm / 2 + t * axis * length_mm for s in (-1, 1) for t in (0, 1)]
+    px = project_px(np.array(corners), cam)
+    return (px[:, 0].min(), px[:, 1].min(), px[:, 0].max(), px[:, 1].max())
+
+
+def obj(i, name, box, depth, score=0.9):
+    return ObjectDepth(i, name, tuple(float(v) for v in box), score, depth)
+
+
+def test_fruit_size_from_surface_depth():
+    centre = (150.0, -300.0, 2500.0)
+    box = sphere_box(centre, 80.0, 72.0)
+    surface_depth = centre[2] - 40.0  # the match sees the near surface
+    ph = measure_tree([obj(0, "fruit", box, surface_depth)], CAM)
+    f = ph.fruits[0]
+    assert f.horizontal.flag == "measured"
+    assert f.horizontal.value_mm == pytest.approx(80.0, rel=0.01)
+    assert f.vertical.value_mm == pytest.approx(72.0, rel=0.01)
+    # without the surface-to-centre correction the fruit comes out small by about radius / depth
+    plain = measure_tree([obj(0, "fruit", box, surface_depth)], CAM, MeasureOptions(surface_to_centre=False))
+    assert plain.fruits[0].horizontal.value_mm < 80.0 * (1 - 0.01)
+
+
+@pytest.mark.parametrize("lean", [0.0, 8.0, 15.0])
+def test_leaning_trunk_box_solve_beats_paper_cos(lean):
+    d, depth = 30.0, 2500.0
+    lower = leaning_section_box((0.0, 900.0, depth), 60.0, d, lean)
+    upper = leaning_section_box((60.0 * math.sin(math.radians(lean)), 840.0, depth), 60.0, d, lean)
+    # surface depth of the trunk is its axis depth minus the radius
+    objects = [obj(0, "trunk", lower, depth - d / 2), obj(1, "trunk", upper, depth - d / 2)]
+    solved = measure_tree(objects, CAM).trunk_diameter
+    paper = measure_tree(objects, CAM, MeasureOptions(trunk_method="paper-cos")).trunk_diameter
+    assert solved.flag == "measured"
+    assert solved.value_mm == pytest.approx(d, rel=0.02)
+    if lean >= 8:
+        # the paper's width*cos(a) keeps the L*sin(a) term of the box width
+        assert abs(paper.value_mm - d) > 3 * abs(solved.value_mm - d)
+
+
+def test_trunk_missing_falls_back_to_graft_ratio():
+    graft = sphere_box((0.0, 1000.0, 2500.0), 65.4, 50.0)
+    ph = measure_tree([obj(0, "graft", graft, 2500.0 - 32.7)], CAM)
+    assert ph.ground_diameter.flag == "measured"
+    assert ph.trunk_diameter.flag == "fallback:graft/2.18"
+    assert ph.trunk_diameter.value_mm == pytest.approx(ph.ground_diameter.value_mm / 2.18)
+
+
+def test_graft_missing_falls_back_to_trunk_ratio():
+    trunk = leaning_section_box((0.0, 900.0, 2500.0), 60.0, 30.0, 0.0)
+    ph = measure_tree([obj(0, "trunk", trunk, 2485.0)], CAM)
+    assert ph.ground_diameter.flag == "fallback:trunk*2.18"
+    assert ph.ground_diameter.value_mm == pytest.approx(ph.trunk_diameter.value_mm * 2.18)
+
+
+def test_rejected_match_borrows_nearest_depth_and_says_so():
+    trunk = leaning_section_box((0.0, 900.0, 2500.0), 60.0, 30.0, 0.0)
+    graft = sphere_box((0.0, 1000.0, 2500.0), 65.0, 50.0)
+    far_fruit = sphere_box((600.0, -800.0, 2400.0), 70.0, 70.0)
+    objects = [obj(0, "trunk", trunk, None), obj(1, "graft", graft, 2467.5), obj(2, "fruit", far_fruit, 2365.0)]
+    ph = measure_tree(objects, CAM)
+    assert ph.trunk_diameter.flag == "fallback:depth-of-graft#1"
+    assert ph.trunk_diameter.depth_mm == pytest.approx(2467.5)
+    assert ph.trunk_diameter.value_mm == pytest.approx(30.0, rel=0.03)
+
+
+def test_no_detections_gives_missing_flags():
+    ph = measure_tree([], CAM)
+    for v in (ph.trunk_diameter, ph.ground_diameter, ph.tree_height):
+        assert v.value_mm is None and v.flag == "missing"
+    assert ph.fruits == []
+
+
+def test_tree_height_uses_trunk_depth_not_whole_tree_match():
+    depth = 2500.0
+    top, bottom = np.array([0.0, -1800.0, depth]), np.array([0.0, 1100.0, depth])
+    (x1, y1), (x2, y2) = project_px(np.array([top - [700, 0, 0], bottom + [700, 0, 0]]), CAM)
+    whole = (x1, y1, x2, y2)
+    trunk = leaning_section_box((0.0, 900.0, depth), 60.0, 30.0, 0.0)
+    # the whole-tree box's own match landed on the back row, 3.5 m further away
+    objects = [obj(0, "whole_tree", whole, depth + 3500.0), obj(1, "trunk", trunk, depth - 15.0)]
+    ours = measure_tree(objects, CAM).tree_height
+    paper = measure_tree(objects, CAM, MeasureOptions(tree_depth="whole-tree")).tree_height
+    assert ours.value_mm == pytest.approx(2900.0, rel=0.01)
+    assert "trunk" in ours.depth_source
+    assert paper.depth_source.startswith("own-match:whole_tree")
+    assert paper.value_mm > 1.5 * ours.value_mm
+
+
+def test_tree_height_along_gravity_with_pitched_phone():
+    """A phone pitched down by 10 degrees: measuring in the image plane foreshortens, gravity does not."""
+    pitch = math.radians(10.0)
+    # camera frame rotated about X: world 'down' seen from the pitched camera
+    r = np.array([[1, 0, 0], [0, math.cos(pitch), -math.sin(pitch)], [0, math.sin(pitch), math.cos(pitch)]])
+    down = r @ np.array([0.0, 1.0, 0.0])
+    base_world, top_world = np.array([0.0, 1100.0, 2600.0]), np.array([0.0, -1800.0, 2600.0])
+    base, top = r @ base_world, r @ top_world
+    (x1, y1), (x2, y2) = project_px(np.array([top, base]), CAM)
+    whole = (x1 - 300, y1, x2 + 300, y2)
+    trunk_c = r @ np.array([0.0, 1000.0, 2600.0])
+    tc = project_px(trunk_c, CAM)
+    trunk = (tc[0] - 18, tc[1] - 36, tc[0] + 18, tc[1] + 36)
+    objects = [obj(0, "whole_tree", whole, None), obj(1, "trunk", trunk, float(trunk_c[2]))]
+    with_gravity = measure_tree(objects, CAM, down=down).tree_height
+    assert with_gravity.detail["posture"] == "gravity"
+    assert with_gravity.value_mm == pytest.approx(2900.0, rel=0.01)
