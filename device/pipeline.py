@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 
-from applepheno.device import camera2
 from applepheno.device.matching import MatchResult, disparity_range_px, match_box
 from applepheno.device.measure import MeasureOptions, ObjectDepth, Phenotypes, measure_tree
 from applepheno.device.pair import RecordedPair, load_images, read_pair
@@ -98,9 +97,8 @@ def _rectification(pair: RecordedPair, opts: PipelineOptions) -> tuple[np.ndarra
         rotation, how = pair.rotation_main_from_ultrawide, "capture.json"
     if opts.calibration is not None:
         rotation, how = opts.calibration.rotation_main_from_uw, f"calibration ({opts.calibration.source})"
-    kappa = pair.ultrawide.distortion if opts.use_capture else None
-    if kappa is not None and any(kappa):
-        distortion, _ = camera2.opencv_from_android_distortion(kappa)
+    if opts.use_capture and pair.ultrawide.distortion_opencv is not None:
+        distortion = pair.ultrawide.distortion_opencv
     return rotation, distortion, how
 
 
