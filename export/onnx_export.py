@@ -94,7 +94,7 @@ def read_sidecar(path: str | Path) -> dict:
     return meta
 
 
-def _load_model(checkpoint_or_model):
+def load_model(checkpoint_or_model):
     if isinstance(checkpoint_or_model, (str, Path)):
         from applepheno.train.model import load_checkpoint
 
@@ -114,7 +114,7 @@ def export_onnx(checkpoint_or_model, out_path: str | Path, imgsz: tuple[int, int
 
     if not 12 <= opset <= 17:
         raise UserError(f"opset {opset}: choose 12..17")
-    model = _load_model(checkpoint_or_model)
+    model = load_model(checkpoint_or_model)
     imgsz = (int(imgsz[0]), int(imgsz[1]))
     info = model_info(model, imgsz)
     if any(s % info.strides[-1] for s in imgsz):
