@@ -1,0 +1,840 @@
+"""Where the ultra-wide module really points: relative rotation from features, per-unit calibration, posture.
+
+No phone's ultra-wide module sits exactly parallel to its main module. With the baseline known (the
+profile, capture.json) only the rotation R_main_from_uw is unknown, and every matched feature gives one
+epipolar constraint on it: the main ray m, the rotated ultra-wide ray R q and the baseline b are coplanar,
+m . (b x R q) = 0. Depth never enters, so the scene may have any shape.
+
+The hard part. Of the three angles, two move points across the epipolar lines and are pinned by any
+textured scene. The rotation about the axis perpendicular to the baseline within the image plane (pitch,
+for our vertically stacked modules) moves points along the epipolar lines, exactly as depth does; only
+its weak second-order term (a shift across the lines proportional to x*y / f^2) is seen. So:
+- per pair (`estimate_rotation`) all three angles are estimated, and the weak one is reported as such,
+  with its (large) uncertainty;
+- per unit (`calibrate`) a capture of a far scene (a few hundred metres: no disparity) turns the epipolar
+  constraint into a full 2D one, since then the ultra-wide point must land on the main point, which pins
+  the weak angle and a constant disparity offset; `refine_per_pair` keeps that angle and refines the two
+  well-observed ones for each orchard pair.
+
+Estimation: both photos are resampled into one feature camera (the main camera at a working pixel focal,
+the ultra-wide rotated by the prior and undistorted), SIFT matches with ratio + mutual tests, a RANSAC whose
+model is the rotation alone (three points, the baseline fixed), then Levenberg-Marquardt on the Sampson
+distances. Uncertainty: sigma^2 (J^T J)^-1 from the final Jacobian.
+
+Posture (section at the end): the gravity direction of capture.json gives the phone's pitch and roll and
+lets lengths be measured along gravity in 3D instead of in a sensor plane that is not parallel to the tree.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+
+from applepheno.device import features
+from applepheno.device.camera2 import euler_deg_from_rotation, rotation_from_euler_deg
+from applepheno.device.geometry import Intrinsics
+from applepheno.errors import UserError
+
+AXES = ("x", "y", "z")
+AXIS_NAMES = {"x": "pitch", "y": "yaw", "z": "roll"}
+CALIB_FORMAT = "applepheno-calibration/1"
+
+
+@dataclass(frozen=True)
+class EstimateOptions:
+    detector: str = "sift"
+    max_features: int = 5000
+    max_side_px: int = 1600  # feature camera: the main image's long side at most this
+    upsample: float = 1.0  # feature camera focal <= ultra-wide focal * upsample (no detail beyond it)
+    ratio: float = 0.8
+    threshold_px: float = 1.5  # Sampson distance of an inlier, px at the feature camera focal
+    min_keypoints: int = 100
+    min_matches: int = 40
+    min_inliers: int = 30
+    min_inlier_fraction: float = 0.2
+    max_rotation_deg: float = 5.0  # from the prior: a module is never that far off; more means mismatched
+    max_sigma_deg: float = 0.1  # a well-observed angle less certain than this is no estimate
+    ransac_iters: int = 2000
+    # Matches must lie in front of both cameras: parallax above -(tolerance), where the tolerance covers a
+    # weak angle still wrong by up to about a degree, and below what the nearest plausible point gives.
+    behind_tolerance_deg: float = 1.0
+    min_depth_mm: float = 100.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class RotationEstimate:
+    """Relative rotation of the ultra-wide camera: v_main = R_main_from_uw @ v_uw (+ baseline)."""
+
+    R_main_from_uw: np.ndarray
+    angles_deg: tuple[float, float, float]  # (x pitch, y yaw, z roll), R = Rz Ry Rx (camera2 convention)
+    sigma_deg: tuple[float, float, float]  # 1-sigma of each angle; nan where not estimated and not known
+    n_inliers: int
+    rms_px: float  # Sampson distance of the inliers, px at focal_px
+    ok: bool
+    reason: str | None
+    weak_axis: str  # "x", "y" or "z": the camera axis closest to the weakly observed rotation axis
+    weak_fixed: bool = False  # the weak angle was kept from the prior / calibration, not estimated
+    n_matches: int = 0
+    n_keypoints: tuple[int, int] = (0, 0)  # main, ultra-wide
+    focal_px: float = 0.0  # pixel focal of the feature camera (unit of rms_px)
+    disparity_px: tuple[float, float, float] = (math.nan, math.nan, math.nan)  # inliers' p10, p50, p90
+    detector: str = ""
+
+    @property
+    def weak_angle_deg(self) -> float:
+        return self.angles_deg[AXES.index(self.weak_axis)]
+
+    @property
+    def weak_sigma_deg(self) -> float:
+        return self.sigma_deg[AXES.index(self.weak_axis)]
+
+    def summary(self) -> str:
+        ang = ", ".join(
+            f"{a}({AXIS_NAMES[a]})={v:+.4f}+-{s:.4f}{' weak' if a == self.weak_axis else ''}"
+            for a, v, s in zip(AXES, self.angles_deg, self.sigma_deg))
+        head = "ok" if self.ok else f"refused: {self.reason}"
+        return (f"{head}; {ang} deg; inliers {self.n_inliers}/{self.n_matches}, rms {self.rms_px:.3f} px "
+                f"at f={self.focal_px:.0f} px")
+
+
+# --- rotations ---------------------------------------------------------------------------------------
+
+def _skew(w: np.ndarray) -> np.ndarray:
+    x, y, z = w
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def _exp_batch(w: np.ndarray) -> np.ndarray:
+    """Rodrigues for a batch of rotation vectors (H, 3) -> (H, 3, 3)."""
+    w = np.atleast_2d(w)
+    th = np.linalg.norm(w, axis=1)
+    safe = np.where(th < 1e-12, 1.0, th)
+    k = w / safe[:, None]
+    kx = np.zeros((len(w), 3, 3))
+    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    kx[:, 1, 0], kx[:, 2, 0], kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    s, c = np.sin(th)[:, None, None], (1 - np.cos(th))[:, None, None]
+    return np.eye(3)[None] + s * kx + c * (kx @ kx)
+
+
+def _exp(w: np.ndarray) -> np.ndarray:
+    return _exp_batch(np.asarray(w, float).reshape(1, 3))[0]
+
+
+def rotation_angle_deg(r: np.ndarray) -> float:
+    """Angle of a rotation matrix (e.g. of R_a^T R_b, the disagreement of two estimates)."""
+    c = (np.trace(np.asarray(r, float)) - 1.0) / 2.0
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def weak_axis_vector(baseline_mm: Sequence[float]) -> np.ndarray:
+    """Unit axis of the weakly observed rotation: perpendicular to the baseline, within the image plane."""
+    b = np.asarray(baseline_mm, float)
+    w = np.cross(b / np.linalg.norm(b), [0.0, 0.0, 1.0])
+    n = np.linalg.norm(w)
+    if n < 1e-6:  # baseline along the optical axis: no single weak axis; call it x
+        return np.array([1.0, 0.0, 0.0])
+    w = w / n
+    return w if w[np.argmax(np.abs(w))] > 0 else -w
+
+
+def weak_axis_name(baseline_mm: Sequence[float]) -> str:
+    return AXES[int(np.argmax(np.abs(weak_axis_vector(baseline_mm))))]
+
+
+# --- the feature camera --------------------------------------------------------------------------------
+
+def feature_camera(main: Intrinsics, uw: Intrinsics, max_side_px: int = 1600, upsample: float = 1.0) -> Intrinsics:
+    """The main camera at the pixel focal features are matched at."""
+    f = min(main.focal_px, uw.focal_px * upsample, main.focal_px * max_side_px / max(main.width_px, main.height_px))
+    return main.scaled(f / main.focal_px)
+
+
+def resample(img: np.ndarray, src: Intrinsics, dst: Intrinsics, rotation: np.ndarray | None = None,
+             distortion: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Image and validity mask of `img` seen by camera `dst` (one remap; low-passed first when shrinking).
+
+    `rotation` maps the source camera frame into the destination frame (R_dst_from_src), `distortion` is
+    the source's OpenCV model. Unlike a resize the pixel geometry is exact, which a hundredth of a degree needs.
+    """
+    s = dst.focal_px / src.focal_px
+    if s < 0.8:
+        sigma = 0.5 * math.sqrt(1.0 / (s * s) - 1.0)
+        img = cv2.GaussianBlur(img, (0, 0), sigma)
+    r = np.eye(3) if rotation is None else np.asarray(rotation, float)
+    dist = np.asarray(distortion if distortion is not None else [0.0] * 5, float)
+    size = (dst.width_px, dst.height_px)
+    mx, my = cv2.initUndistortRectifyMap(src.matrix(), dist, r, dst.matrix(), size, cv2.CV_32FC1)
+    out = cv2.remap(img, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    valid = ((mx >= 0) & (mx <= src.width_px - 1) & (my >= 0) & (my <= src.height_px - 1)).astype(np.uint8)
+    # Keypoints near the border see the black fill; keep them a descriptor's radius away.
+    valid = cv2.erode(valid * 255, np.ones((15, 15), np.uint8))
+    return out, valid
+
+
+@dataclass(frozen=True)
+class Correspondences:
+    """Matched rays of one pair in the feature camera: m in the main frame, v in the prior-rotated uw frame."""
+
+    m: np.ndarray  # (N, 3), z = 1
+    v: np.ndarray  # (N, 3), z = 1: R_prior @ q_uw, normalised
+    pts_main: np.ndarray  # (N, 2) px in the feature camera
+    pts_uw: np.ndarray
+    camera: Intrinsics
+    prior_R: np.ndarray
+    b_hat: np.ndarray  # unit baseline, main frame
+    n_keypoints: tuple[int, int]
+    detector: str
+    baseline_length_mm: float
+
+    @property
+    def focal_px(self) -> float:
+        return self.camera.focal_px
+
+    def __len__(self) -> int:
+        return len(self.m)
+
+
+def correspondences(main_img: np.ndarray, main_intr: Intrinsics, uw_img: np.ndarray, uw_intr: Intrinsics,
+                    baseline_mm: Sequence[float], prior_R: np.ndarray | None = None,
+                    main_distortion: Sequence[float] | None = None, uw_distortion: Sequence[float] | None = None,
+                    opts: EstimateOptions | None = None) -> Correspondences:
+    opts = opts or EstimateOptions()
+    cam = feature_camera(main_intr, uw_intr, opts.max_side_px, opts.upsample)
+    prior = np.eye(3) if prior_R is None else np.asarray(prior_R, float)
+    main_f, main_mask = resample(main_img, main_intr, cam, None, main_distortion)
+    uw_f, uw_mask = resample(uw_img, uw_intr, cam, prior, uw_distortion)
+    mt = features.match_images(main_f, uw_f, opts.detector, opts.max_features, opts.ratio, main_mask, uw_mask)
+
+    def rays(p: np.ndarray) -> np.ndarray:
+        return np.column_stack([(p[:, 0] - cam.cx_px) / cam.focal_px, (p[:, 1] - cam.cy_px) / cam.focal_px,
+                                np.ones(len(p))])
+
+    b = np.asarray(baseline_mm, float)
+    return Correspondences(rays(mt.pts_a), rays(mt.pts_b), mt.pts_a, mt.pts_b, cam, prior, b / np.linalg.norm(b),
+                           (mt.n_keypoints_a, mt.n_keypoints_b), mt.detector, float(np.linalg.norm(b)))
+
+
+# --- epipolar residuals --------------------------------------------------------------------------------
+
+def sampson_px(m: np.ndarray, v: np.ndarray, rot: np.ndarray, b_hat: np.ndarray, focal_px: float) -> np.ndarray:
+    """Signed Sampson distance of each match under E = [b]x R, px; rot may be (3, 3) or a batch (H, 3, 3).
+
+    m and v are image rays with z = 1, so the distance is measured in the two images' pixels.
+    """
+    rot = np.asarray(rot, float)
+    batch = rot.ndim == 3
+    rb = rot if batch else rot[None]
+    vr = np.einsum("hij,nj->hni", rb, v)  # R v
+    bv = np.cross(b_hat, vr)  # E v
+    e = np.einsum("ni,hni->hn", m, bv)
+    etm = np.einsum("hji,nj->hni", rb, np.cross(m, b_hat))  # E^T m = R^T (m x b)
+    g = bv[..., 0] ** 2 + bv[..., 1] ** 2 + etm[..., 0] ** 2 + etm[..., 1] ** 2
+    s = focal_px * e / np.sqrt(np.maximum(g, 1e-300))
+    return s if batch else s[0]
+
+
+def signed_disparity_px(m: np.ndarray, v: np.ndarray, rot: np.ndarray, b_hat: np.ndarray,
+                        focal_px: float) -> np.ndarray:
+    """Parallax of each match along the baseline, px: positive in front of both cameras, 0 at infinity."""
+    mu = m / np.linalg.norm(m, axis=1, keepdims=True)
+    r = v @ np.asarray(rot, float).T
+    r = r / np.linalg.norm(r, axis=1, keepdims=True)
+    br = np.cross(b_hat, r)
+    return focal_px * np.einsum("ni,ni->n", br, np.cross(mu, r)) / np.maximum(np.linalg.norm(br, axis=1), 1e-12)
+
+
+def transfer_residual_px(m: np.ndarray, v: np.ndarray, rot: np.ndarray, b_hat: np.ndarray, focal_px: float,
+                         offset_px: float) -> np.ndarray:
+    """Far scene: main point minus the rotated ultra-wide point shifted by a constant disparity (N, 2), px."""
+    r = v @ np.asarray(rot, float).T
+    pred = r[:, :2] / r[:, 2:3]
+    bi = b_hat[:2] / max(np.linalg.norm(b_hat[:2]), 1e-12)
+    # A point's ultra-wide image lies at p_main - d * b_dir, so the main point is the uw point + d * b_dir.
+    return focal_px * (m[:, :2] - pred) - offset_px * bi[None]
+
+
+# --- robust estimation ---------------------------------------------------------------------------------
+
+def _ransac(m: np.ndarray, v: np.ndarray, b_hat: np.ndarray, focal_px: float, threshold_px: float,
+            iters: int, rng: np.random.Generator, basis: np.ndarray) -> np.ndarray:
+    """Best rotation (near the identity: v is already prior-rotated) by MSAC over 3-point samples."""
+    n = len(m)
+    mb = np.cross(m, b_hat)
+    bv0 = np.cross(b_hat, v)
+    den = np.sqrt(bv0[:, 0] ** 2 + bv0[:, 1] ** 2 + mb[:, 0] ** 2 + mb[:, 1] ** 2)
+    best_r, best_cost, done, chunk = np.eye(3), math.inf, 0, 200
+    thr2 = threshold_px ** 2
+    # A small ridge keeps the weak angle of a 3-point solve from running away (it barely moves residuals).
+    ridge = 1e-6 * np.eye(basis.shape[1])
+    while done < iters:
+        idx = rng.integers(0, n, size=(chunk, 3))
+        idx = idx[(idx[:, 0] != idx[:, 1]) & (idx[:, 0] != idx[:, 2]) & (idx[:, 1] != idx[:, 2])]
+        h = len(idx)
+        rh = np.repeat(np.eye(3)[None], h, axis=0)
+        ms, vs, mbs, ws = m[idx], v[idx], mb[idx], 1.0 / den[idx]
+        for _ in range(3):  # Gauss-Newton on the sample: e(exp(w) R) ~ e0 + a . w
+            vr = np.einsum("hij,hsj->hsi", rh, vs)
+            e0 = np.einsum("hsi,hsi->hs", ms, np.cross(b_hat, vr)) * ws
+            a = -np.cross(mbs, vr) * ws[..., None]
+            a = a @ basis
+            ata = np.einsum("hsi,hsj->hij", a, a) + ridge
+            atb = np.einsum("hsi,hs->hi", a, e0)
+            try:
+                step = -np.linalg.solve(ata, atb[..., None])[..., 0]
+            except np.linalg.LinAlgError:
+                step = np.zeros((h, basis.shape[1]))
+            rh = _exp_batch(step @ basis.T) @ rh
+        s = sampson_px(m, v, rh, b_hat, focal_px)
+        cost = np.minimum(s * s, thr2).sum(axis=1)
+        k = int(np.argmin(cost))
+        if cost[k] < best_cost:
+            best_cost, best_r = float(cost[k]), rh[k]
+            frac = float(np.mean(np.abs(s[k]) < threshold_px))
+            # Stop once a sample of three inliers has been drawn with 99.9 % confidence.
+            if frac > 0:
+                need = math.log(1e-3) / math.log(max(1e-12, 1 - min(frac, 0.999) ** 3))
+                iters = min(iters, max(200, int(need)))
+        done += chunk
+    return best_r
+
+
+def _lm(residual, rot0: np.ndarray, basis: np.ndarray, iters: int = 30) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Levenberg-Marquardt over rotations exp(basis @ a) @ rot0; returns R, residuals, Jacobian (px/rad)."""
+    rot, lam, h = rot0, 1e-3, 1e-6
+    r = residual(rot)
+    cost = float(r @ r)
+    jac = None
+    for _ in range(iters):
+        cols = [(residual(_exp(h * basis[:, j]) @ rot) - residual(_exp(-h * basis[:, j]) @ rot)) / (2 * h)
+                for j in range(basis.shape[1])]
+        jac = np.column_stack(cols)
+        a, g = jac.T @ jac, jac.T @ r
+        improved = False
+        for _ in range(10):
+            step = -np.linalg.solve(a + lam * np.diag(np.diag(a) + 1e-12), g)
+            cand = _exp(basis @ step) @ rot
+            rc = residual(cand)
+            cc = float(rc @ rc)
+            if cc <= cost:
+                rot, r, cost, lam, improved = cand, rc, cc, max(lam / 3, 1e-9), True
+                break
+            lam *= 4
+        if not improved or np.linalg.norm(step) < 1e-11:
+            break
+    cols = [(residual(_exp(h * basis[:, j]) @ rot) - residual(_exp(-h * basis[:, j]) @ rot)) / (2 * h)
+            for j in range(basis.shape[1])]
+    return rot, r, np.column_stack(cols)
+
+
+def _basis(baseline_mm: Sequence[float], fix_weak: bool) -> np.ndarray:
+    if not fix_weak:
+        return np.eye(3)
+    w = weak_axis_vector(baseline_mm)
+    # Two unit vectors orthogonal to the weak axis span the well-observed rotations.
+    u, _, _ = np.linalg.svd(np.eye(3) - np.outer(w, w))
+    return u[:, :2]
+
+
+def _sigma_deg(jac: np.ndarray, res: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    dof = max(1, len(res) - basis.shape[1])
+    s2 = float(res @ res) / dof
+    cov = s2 * np.linalg.pinv(jac.T @ jac)
+    cov3 = basis @ cov @ basis.T
+    return np.degrees(np.sqrt(np.maximum(np.diag(cov3), 0.0)))
+
+
+def _refused(reason: str, weak: str, corr: Correspondences | None = None, n_inliers: int = 0,
+             prior: np.ndarray | None = None) -> RotationEstimate:
+    r = np.eye(3) if prior is None else np.asarray(prior, float)
+    nan3 = (math.nan, math.nan, math.nan)
+    return RotationEstimate(
+        r, euler_deg_from_rotation(r), nan3, n_inliers, math.nan, False, reason, weak,
+        n_matches=0 if corr is None else len(corr), n_keypoints=(0, 0) if corr is None else corr.n_keypoints,
+        focal_px=0.0 if corr is None else corr.focal_px, detector="" if corr is None else corr.detector)
+
+
+def epipolar_inliers(corr: Correspondences, rot: np.ndarray, opts: EstimateOptions) -> np.ndarray:
+    """Matches close to their epipolar lines whose parallax puts them in front of both cameras."""
+    f = corr.focal_px
+    ok = np.abs(sampson_px(corr.m, corr.v, rot, corr.b_hat, f)) < opts.threshold_px
+    d = signed_disparity_px(corr.m, corr.v, rot, corr.b_hat, f)
+    d_min = -(2.0 + f * math.tan(math.radians(opts.behind_tolerance_deg)))
+    d_max = f * corr.baseline_length_mm / opts.min_depth_mm - d_min
+    return ok & (d > d_min) & (d < d_max)
+
+
+def _fit_epipolar(corr: Correspondences, opts: EstimateOptions, fix_weak: bool,
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """RANSAC + LM on one pair: residual rotation (applied to v), inlier mask, residuals, Jacobian."""
+    basis = _basis(corr.b_hat, fix_weak)
+    rng = np.random.default_rng(opts.seed)
+    f = corr.focal_px
+    rot = _ransac(corr.m, corr.v, corr.b_hat, f, opts.threshold_px, opts.ransac_iters, rng, basis)
+    inl = epipolar_inliers(corr, rot, opts)
+    res, jac = np.zeros(0), np.zeros((0, basis.shape[1]))
+    for _ in range(3):
+        if inl.sum() < basis.shape[1] + 2:
+            break
+        mi, vi = corr.m[inl], corr.v[inl]
+        rot, res, jac = _lm(lambda r, mi=mi, vi=vi: sampson_px(mi, vi, r, corr.b_hat, f), rot, basis)
+        new = epipolar_inliers(corr, rot, opts)
+        if np.array_equal(new, inl):
+            break
+        inl = new
+    return rot, inl, res, jac
+
+
+def estimate_from_correspondences(corr: Correspondences, opts: EstimateOptions | None = None,
+                                  fix_weak: bool = False, weak_sigma_deg: float = math.nan) -> RotationEstimate:
+    opts = opts or EstimateOptions()
+    weak = weak_axis_name(corr.b_hat)
+    prior = corr.prior_R
+    n_main, n_uw = corr.n_keypoints
+    if min(n_main, n_uw) < opts.min_keypoints:
+        return _refused(f"too little texture: {n_main} features in the main image, {n_uw} in the ultra-wide "
+                        f"(need {opts.min_keypoints} in each)", weak, corr, prior=prior)
+    if len(corr) < opts.min_matches:
+        return _refused(f"too few feature matches: {len(corr)} pass the ratio and mutual tests "
+                        f"(need {opts.min_matches}); too little distinctive texture or not the same scene",
+                        weak, corr, prior=prior)
+    rot_d, inl, res, jac = _fit_epipolar(corr, opts, fix_weak)
+    basis = _basis(corr.b_hat, fix_weak)
+    n_in = int(inl.sum())
+    rot = rot_d @ prior
+    frac = n_in / len(corr)
+    f = corr.focal_px
+    if n_in < opts.min_inliers or len(res) != n_in:
+        return _refused(f"too few inliers: {n_in} of {len(corr)} matches fit one relative rotation "
+                        f"(need {opts.min_inliers}); the photos may not show the same scene", weak, corr, n_in, prior)
+    sig = _sigma_deg(jac, res, basis)
+    if fix_weak:
+        sig[AXES.index(weak)] = weak_sigma_deg
+    disp = signed_disparity_px(corr.m[inl], corr.v[inl], rot_d, corr.b_hat, f)
+    est = RotationEstimate(
+        rot, euler_deg_from_rotation(rot), tuple(float(s) for s in sig), n_in, float(np.sqrt(np.mean(res ** 2))),
+        True, None, weak, fix_weak, len(corr), corr.n_keypoints, f,
+        tuple(float(v) for v in np.percentile(disp, [10, 50, 90])), corr.detector)
+    turn = rotation_angle_deg(rot_d)
+    strong = [s for a, s in zip(AXES, sig) if a != weak]
+    if frac < opts.min_inlier_fraction:
+        return replace(est, ok=False, reason=f"only {100 * frac:.0f}% of {len(corr)} matches fit one relative "
+                       "rotation; the pair looks mismatched (not the same scene, or moving content)")
+    if turn > opts.max_rotation_deg:
+        return replace(est, ok=False, reason=f"the matches imply a {turn:.1f} degree turn of the ultra-wide from "
+                       f"its expected pose (at most {opts.max_rotation_deg:g}); the pair looks mismatched")
+    if max(strong) > opts.max_sigma_deg:
+        return replace(est, ok=False, reason=f"rotation poorly constrained (sigma {max(strong):.3f} degree); "
+                       "the matched features cover too little of the image")
+    return est
+
+
+def estimate_rotation(main_img: np.ndarray, main_intr: Intrinsics, uw_img: np.ndarray, uw_intr: Intrinsics,
+                      baseline_mm: Sequence[float], prior_R: np.ndarray | None = None, *,
+                      main_distortion: Sequence[float] | None = None, uw_distortion: Sequence[float] | None = None,
+                      fix_weak: bool = False, weak_sigma_deg: float = math.nan,
+                      opts: EstimateOptions | None = None) -> RotationEstimate:
+    """Relative rotation R_main_from_uw of a pair from feature matches, the baseline and intrinsics known.
+
+    Images are BGR or grey at any resolution, with the intrinsics of exactly those images; distortion in
+    OpenCV's order (k1 k2 p1 p2 k3). With fix_weak the weak angle stays at the prior's value. A pair that
+    cannot give an estimate comes back with ok=False and a reason (never an exception).
+    """
+    opts = opts or EstimateOptions()
+    corr = correspondences(main_img, main_intr, uw_img, uw_intr, baseline_mm, prior_R, main_distortion,
+                           uw_distortion, opts)
+    return estimate_from_correspondences(corr, opts, fix_weak, weak_sigma_deg)
+
+
+# --- per-unit calibration ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class CalibrationCapture:
+    """One capture given to `calibrate`: photos, the intrinsics of exactly those images, and what is known."""
+
+    main_img: np.ndarray
+    main_intr: Intrinsics
+    uw_img: np.ndarray
+    uw_intr: Intrinsics
+    baseline_mm: tuple[float, float, float]
+    name: str = ""
+    main_distortion: tuple[float, ...] | None = None
+    uw_distortion: tuple[float, ...] | None = None
+    far: bool | None = None  # None: decide from the matches' parallax
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A phone unit's camera-pair calibration (calib.yaml)."""
+
+    phone: str
+    rotation_main_from_uw: np.ndarray
+    angles_deg: tuple[float, float, float]
+    sigma_deg: tuple[float, float, float]
+    weak_axis: str
+    disparity_offset_px: float  # measured disparity of a point at infinity, px at focal_px; subtract it
+    disparity_offset_sigma_px: float
+    offset_estimated: bool  # False: no far-scene capture, the offset was not observable and is 0
+    focal_px: float  # the pixel focal disparity_offset_px is expressed at (ultra-wide native)
+    baseline_mm: tuple[float, float, float]
+    n_captures: int
+    rms_px: float  # inliers' residual, px at focal_px
+    captures: tuple[dict, ...] = ()
+    date: str = ""
+    source: str = ""  # the file it was loaded from, or "calibrate" when just computed
+
+    def disparity_offset_at(self, focal_px: float) -> float:
+        return self.disparity_offset_px * focal_px / self.focal_px
+
+    def as_dict(self) -> dict:
+        return {
+            "format": CALIB_FORMAT,
+            "phone": self.phone,
+            "date": self.date,
+            "rotation_main_from_ultrawide": {
+                "convention": "v_main = R v_ultrawide; R = Rz(z) Ry(y) Rx(x), angles about the main camera's "
+                              "x (right), y (down), z (forward) axes",
+                "angles_deg": {a: round(float(v), 6) for a, v in zip(AXES, self.angles_deg)},
+                "sigma_deg": {a: (None if math.isnan(s) else round(float(s), 6)) for a, s in zip(AXES, self.sigma_deg)},
+                "matrix": [[round(float(v), 12) for v in row] for row in self.rotation_main_from_uw],
+            },
+            "weak_axis": self.weak_axis,
+            "disparity_offset_px": round(float(self.disparity_offset_px), 5),
+            "disparity_offset_sigma_px": (None if math.isnan(self.disparity_offset_sigma_px)
+                                          else round(float(self.disparity_offset_sigma_px), 5)),
+            "disparity_offset_estimated": self.offset_estimated,
+            "focal_px": round(float(self.focal_px), 4),
+            "baseline_mm": [float(v) for v in self.baseline_mm],
+            "n_captures": self.n_captures,
+            "rms_px": round(float(self.rms_px), 5),
+            "captures": list(self.captures),
+        }
+
+
+def _capture_fit(cap: CalibrationCapture, prior: np.ndarray, opts: EstimateOptions,
+                 far_spread_px: float) -> tuple[Correspondences, RotationEstimate, np.ndarray, bool]:
+    corr = correspondences(cap.main_img, cap.main_intr, cap.uw_img, cap.uw_intr, cap.baseline_mm, prior,
+                           cap.main_distortion, cap.uw_distortion, opts)
+    est = estimate_from_correspondences(corr, opts)
+    if not est.ok:
+        return corr, est, np.zeros(len(corr), bool), False
+    rot_d = est.R_main_from_uw @ prior.T
+    inl = epipolar_inliers(corr, rot_d, opts)
+    far = cap.far
+    if far is None:
+        # Far: the inliers' parallax spread (p10..p90) is below far_spread_px ultra-wide pixels.
+        p10, _, p90 = est.disparity_px
+        far = (p90 - p10) * cap.uw_intr.focal_px / corr.focal_px < far_spread_px
+    return corr, est, inl, bool(far)
+
+
+def calibrate(captures: Sequence[CalibrationCapture], phone: str = "", prior_R: np.ndarray | None = None,
+              opts: EstimateOptions | None = None, estimate_offset: bool = True, far_spread_px: float = 0.5,
+              far_distance_mm: float = math.inf) -> Calibration:
+    """All three angles (and a constant disparity offset) from one or more captures of one phone.
+
+    Near (orchard) captures constrain the two well-observed angles through the epipolar constraint. A far
+    capture (every point beyond ~50 m, detected from the parallax unless `far` is set) constrains all of it:
+    its ultra-wide points, rotated, must land on the main points up to one constant shift along the baseline
+    (the offset; plus f*B/far_distance_mm when the scene's distance is known). All captures share one fit.
+    Raises UserError when no capture gives an estimate.
+    """
+    if not captures:
+        raise UserError("calibrate: no captures given")
+    opts = opts or EstimateOptions()
+    prior = np.eye(3) if prior_R is None else np.asarray(prior_R, float)
+    baseline = tuple(float(v) for v in captures[0].baseline_mm)
+    weak = weak_axis_name(baseline)
+    fits, notes = [], []
+    for cap in captures:
+        corr, est, inl, far = _capture_fit(cap, prior, opts, far_spread_px)
+        if not est.ok:
+            notes.append({"name": cap.name, "used": False, "reason": est.reason})
+            continue
+        fits.append((cap, corr, est, inl, far))
+    if not fits:
+        raise UserError("calibrate: no capture gave a rotation estimate (" +
+                        "; ".join(f"{n['name']}: {n['reason']}" for n in notes) + ")")
+    any_far = any(f[4] for f in fits)
+    fit_offset = estimate_offset and any_far
+    ref_focal = float(fits[0][0].uw_intr.focal_px)
+
+    def residuals(rot: np.ndarray, offset_rad: float, masks: list[np.ndarray]) -> np.ndarray:
+        # Radians times the reference focal: captures at different working focals weigh alike.
+        out = []
+        for (cap, corr, _, _, far), inl in zip(fits, masks):
+            mi, vi = corr.m[inl], corr.v[inl]
+            if far:
+                known = corr.focal_px * np.linalg.norm(cap.baseline_mm) / far_distance_mm
+                t = transfer_residual_px(mi, vi, rot, corr.b_hat, corr.focal_px, offset_rad * corr.focal_px + known)
+                out.append(t.ravel() * ref_focal / corr.focal_px)
+            else:
+                out.append(sampson_px(mi, vi, rot, corr.b_hat, corr.focal_px) * ref_focal / corr.focal_px)
+        return np.concatenate(out)
+
+    def inlier_masks(rot: np.ndarray, offset_rad: float) -> list[np.ndarray]:
+        masks = []
+        for cap, corr, _, _, far in fits:
+            if far:
+                known = corr.focal_px * np.linalg.norm(cap.baseline_mm) / far_distance_mm
+                t = transfer_residual_px(corr.m, corr.v, rot, corr.b_hat, corr.focal_px,
+                                         offset_rad * corr.focal_px + known)
+                masks.append(np.hypot(t[:, 0], t[:, 1]) < opts.threshold_px)
+            else:
+                masks.append(epipolar_inliers(corr, rot, opts))
+        return masks
+
+    # Start from the best-constrained single capture (a far one when there is one).
+    start = min(fits, key=lambda f: (not f[4], f[2].sigma_deg[AXES.index(weak)]))
+    rot = start[2].R_main_from_uw @ prior.T
+    offset = 0.0
+    if any_far:
+        # With a far scene the weak angle and the offset are seen directly; begin with the offset at zero and
+        # the angle from the along-baseline shift of the far points (the epipolar fit cannot see it).
+        rot = _align_far_shift(fits, rot)
+    masks = inlier_masks(rot, offset)
+    n_par = 3 + int(fit_offset)
+    res, jac = np.zeros(0), np.zeros((0, n_par))
+    for _ in range(4):
+        rot, offset, res, jac = _lm_joint(residuals, rot, offset, masks, fit_offset)
+        new = inlier_masks(rot, offset)
+        if all(np.array_equal(a, b) for a, b in zip(new, masks)):
+            break
+        masks = new
+    dof = max(1, len(res) - n_par)
+    cov = float(res @ res) / dof * np.linalg.pinv(jac.T @ jac)
+    sig = np.degrees(np.sqrt(np.maximum(np.diag(cov)[:3], 0.0)))
+    total = rot @ prior
+    cap_notes = []
+    for (cap, corr, est, _, far), inl in zip(fits, masks):
+        cap_notes.append({"name": cap.name, "used": True, "far": far, "n_inliers": int(inl.sum()),
+                          "n_matches": len(corr), "single_capture_angles_deg": [round(a, 5) for a in est.angles_deg]})
+    offset_px = offset * ref_focal
+    off_sig = float(math.sqrt(max(cov[3, 3], 0.0)) * ref_focal) if fit_offset else math.nan
+    return Calibration(
+        phone=phone, rotation_main_from_uw=total, angles_deg=euler_deg_from_rotation(total),
+        sigma_deg=tuple(float(s) for s in sig), weak_axis=weak, disparity_offset_px=float(offset_px),
+        disparity_offset_sigma_px=off_sig, offset_estimated=fit_offset, focal_px=ref_focal, baseline_mm=baseline,
+        n_captures=len(fits), rms_px=float(np.sqrt(np.mean(res ** 2))) if len(res) else math.nan,
+        captures=tuple(cap_notes + notes), date=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        source="calibrate")
+
+
+def _align_far_shift(fits: list, rot: np.ndarray) -> np.ndarray:
+    """Turn about the weak axis so the far captures' median along-baseline shift vanishes."""
+    shifts, weights = [], []
+    for _cap, corr, _, inl, far in fits:
+        if not far or inl.sum() == 0:
+            continue
+        t = transfer_residual_px(corr.m[inl], corr.v[inl], rot, corr.b_hat, corr.focal_px, 0.0)
+        bi = corr.b_hat[:2] / np.linalg.norm(corr.b_hat[:2])
+        shifts.append(float(np.median(t @ bi)) / corr.focal_px)
+        weights.append(inl.sum())
+    if not shifts:
+        return rot
+    shift = float(np.average(shifts, weights=weights))
+    w = weak_axis_vector(fits[0][1].b_hat)
+    # A small turn a about w moves image points by about a * (w x z) in normalised units; solve along b.
+    b2 = fits[0][1].b_hat
+    dirn = np.cross(w, [0.0, 0.0, 1.0])
+    gain = float(np.dot(dirn[:2], b2[:2] / np.linalg.norm(b2[:2])))
+    if abs(gain) < 1e-6:
+        return rot
+    # The main point is the uw point + shift; turning the uw ray by a moves it by a * dirn, so a = shift / gain.
+    return _exp(w * shift / gain) @ rot
+
+
+def _lm_joint(residuals, rot0: np.ndarray, off0: float, masks: list[np.ndarray], fit_offset: bool,
+              iters: int = 30) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+    h = 1e-6
+    rot, off, lam = rot0, off0, 1e-3
+
+    def jacobian(rot: np.ndarray, off: float) -> np.ndarray:
+        cols = [(residuals(_exp(h * e) @ rot, off, masks) - residuals(_exp(-h * e) @ rot, off, masks)) / (2 * h)
+                for e in np.eye(3)]
+        if fit_offset:
+            cols.append((residuals(rot, off + h, masks) - residuals(rot, off - h, masks)) / (2 * h))
+        return np.column_stack(cols)
+
+    r = residuals(rot, off, masks)
+    cost = float(r @ r)
+    for _ in range(iters):
+        jac = jacobian(rot, off)
+        a, g = jac.T @ jac, jac.T @ r
+        improved = False
+        for _ in range(10):
+            step = -np.linalg.solve(a + lam * np.diag(np.diag(a) + 1e-12), g)
+            cand_rot, cand_off = _exp(step[:3]) @ rot, off + (step[3] if fit_offset else 0.0)
+            rc = residuals(cand_rot, cand_off, masks)
+            cc = float(rc @ rc)
+            if cc <= cost:
+                rot, off, r, cost, lam, improved = cand_rot, cand_off, rc, cc, max(lam / 3, 1e-9), True
+                break
+            lam *= 4
+        if not improved or np.linalg.norm(step) < 1e-11:
+            break
+    return rot, off, r, jacobian(rot, off)
+
+
+def refine_per_pair(main_img: np.ndarray, main_intr: Intrinsics, uw_img: np.ndarray, uw_intr: Intrinsics,
+                    baseline_mm: Sequence[float], calib: Calibration | None, prior_R: np.ndarray | None = None, *,
+                    uw_distortion: Sequence[float] | None = None, main_distortion: Sequence[float] | None = None,
+                    opts: EstimateOptions | None = None) -> RotationEstimate:
+    """Per-pair self-calibration on top of what is known.
+
+    With a calibration (or, without one, a prior such as capture.json's rotation) the weak angle is kept
+    from it and only the two well-observed angles are refined; with neither, all three are estimated from
+    this pair alone (the weak one poorly, see the module docstring).
+    """
+    if calib is not None:
+        prior, weak_sig = calib.rotation_main_from_uw, calib.sigma_deg[AXES.index(calib.weak_axis)]
+    else:
+        prior, weak_sig = prior_R, math.nan
+    return estimate_rotation(main_img, main_intr, uw_img, uw_intr, baseline_mm, prior,
+                             main_distortion=main_distortion, uw_distortion=uw_distortion,
+                             fix_weak=prior is not None, weak_sigma_deg=weak_sig, opts=opts)
+
+
+# --- calib.yaml ----------------------------------------------------------------------------------------
+
+def save_calibration(calib: Calibration, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("# applepheno camera-pair calibration (applepheno calibrate)\n"
+                    + yaml.safe_dump(calib.as_dict(), sort_keys=False, default_flow_style=None, width=110))
+    return path
+
+
+def load_calibration(path: str | Path) -> Calibration:
+    """Read calib.yaml; every problem names the file and the field."""
+    path = Path(path)
+    try:
+        raw = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    except yaml.YAMLError as exc:
+        raise UserError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(raw, dict) or raw.get("format") != CALIB_FORMAT:
+        raise UserError(f"{path}: not a calibration file (expected 'format: {CALIB_FORMAT}')")
+
+    def need(node: object, key: str, where: str = "") -> object:
+        if not isinstance(node, dict) or node.get(key) is None:
+            raise UserError(f"{path}: missing field '{where}{key}'")
+        return node[key]
+
+    def num(node: object, key: str, where: str = "", optional: bool = False) -> float:
+        if optional and (not isinstance(node, dict) or node.get(key) is None):
+            return math.nan
+        v = need(node, key, where)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise UserError(f"{path}: field '{where}{key}' must be a number, got {v!r}")
+        return float(v)
+
+    rot_node = need(raw, "rotation_main_from_ultrawide")
+    where = "rotation_main_from_ultrawide."
+    mat = rot_node.get("matrix") if isinstance(rot_node, dict) else None
+    angles = need(rot_node, "angles_deg", where)
+    ang = tuple(num(angles, a, where + "angles_deg.") for a in AXES)
+    if mat is not None:
+        r = np.array(mat, dtype=float) if isinstance(mat, list) else None
+        if r is None or r.shape != (3, 3) or not np.allclose(r @ r.T, np.eye(3), atol=1e-6):
+            raise UserError(f"{path}: field '{where}matrix' must be a 3x3 rotation matrix")
+        if rotation_angle_deg(r.T @ rotation_from_euler_deg(*ang)) > 1e-3:
+            raise UserError(f"{path}: '{where}matrix' and '{where}angles_deg' disagree")
+    else:
+        r = rotation_from_euler_deg(*ang)
+    sig_node = rot_node.get("sigma_deg") or {}
+    sig = tuple(num(sig_node, a, where + "sigma_deg.", optional=True) for a in AXES)
+    base = need(raw, "baseline_mm")
+    if not (isinstance(base, list) and len(base) == 3 and all(isinstance(v, (int, float)) for v in base)):
+        raise UserError(f"{path}: field 'baseline_mm' must be [x, y, z] in mm")
+    weak = str(raw.get("weak_axis") or weak_axis_name(base))
+    if weak not in AXES:
+        raise UserError(f"{path}: field 'weak_axis' must be one of x, y, z")
+    return Calibration(
+        phone=str(need(raw, "phone")), rotation_main_from_uw=r, angles_deg=ang, sigma_deg=sig, weak_axis=weak,
+        disparity_offset_px=num(raw, "disparity_offset_px"),
+        disparity_offset_sigma_px=num(raw, "disparity_offset_sigma_px", optional=True),
+        offset_estimated=bool(raw.get("disparity_offset_estimated", False)), focal_px=num(raw, "focal_px"),
+        baseline_mm=tuple(float(v) for v in base), n_captures=int(raw.get("n_captures", 0) or 0),
+        rms_px=num(raw, "rms_px", optional=True), captures=tuple(raw.get("captures") or ()),
+        date=str(raw.get("date", "")), source=str(path))
+
+
+# --- posture -------------------------------------------------------------------------------------------
+
+def _unit(v: Sequence[float]) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    n = np.linalg.norm(v)
+    if not np.isfinite(n) or n == 0:
+        raise ValueError("direction vector must be finite and non-zero")
+    return v / n
+
+
+def pitch_roll_deg(down_unit: Sequence[float]) -> tuple[float, float]:
+    """Phone pitch and roll from the 'down' direction in the main camera frame (x right, y down, z forward).
+
+    pitch > 0: the optical axis points above the horizon. roll > 0: the phone is turned clockwise about
+    its optical axis as seen from behind (gravity in the image leans toward +x). Both 0 when upright and level.
+    """
+    d = _unit(down_unit)
+    pitch = math.degrees(math.asin(max(-1.0, min(1.0, -d[2]))))
+    roll = math.degrees(math.atan2(d[0], d[1]))
+    return pitch, roll
+
+
+def down_from_pitch_roll(pitch_deg: float, roll_deg: float) -> np.ndarray:
+    """Inverse of pitch_roll_deg: the unit 'down' of a camera pitched up by pitch_deg, then rolled."""
+    p, r = math.radians(pitch_deg), math.radians(roll_deg)
+    return np.array([math.sin(r) * math.cos(p), math.cos(r) * math.cos(p), -math.sin(p)])
+
+
+def height_along_gravity_mm(top_point_mm: Sequence[float], bottom_point_mm: Sequence[float],
+                            down_unit: Sequence[float]) -> float:
+    """Vertical extent of a 3D segment (camera frame, mm): positive when the top is above the bottom."""
+    d = _unit(down_unit)
+    return float(np.dot(np.asarray(bottom_point_mm, float) - np.asarray(top_point_mm, float), d))
+
+
+def split_along_gravity_mm(p1_mm: Sequence[float], p2_mm: Sequence[float],
+                           down_unit: Sequence[float]) -> tuple[float, float]:
+    """(vertical, horizontal) parts of the segment p1 -> p2, mm; vertical > 0 when p2 is below p1."""
+    d = _unit(down_unit)
+    seg = np.asarray(p2_mm, float) - np.asarray(p1_mm, float)
+    v = float(np.dot(seg, d))
+    return v, float(np.linalg.norm(seg - v * d))
+
+
+def vertical_plane_normal(down_unit: Sequence[float]) -> np.ndarray:
+    """Normal of the vertical plane that faces the camera (a tree's plane): the level part of the optical axis."""
+    d = _unit(down_unit)
+    z = np.array([0.0, 0.0, 1.0])
+    n = z - np.dot(z, d) * d
+    if np.linalg.norm(n) < 1e-6:
+        raise ValueError("camera looks straight up or down: no vertical plane faces it")
+    return n / np.linalg.norm(n)
+
+
+def level_rotation(down_unit: Sequence[float]) -> np.ndarray:
+    """R_level_from_cam: the rotation to a frame with the camera's heading whose y axis is gravity's 'down'."""
+    d = _unit(down_unit)
+    zl = vertical_plane_normal(d)
+    xl = np.cross(d, zl)
+    return np.stack([xl, d, zl])
+
+
+__all__ = [
+    "Calibration", "CalibrationCapture", "Correspondences", "EstimateOptions", "RotationEstimate", "calibrate",
+    "correspondences", "down_from_pitch_roll", "estimate_from_correspondences", "estimate_rotation",
+    "feature_camera", "height_along_gravity_mm", "level_rotation", "load_calibration", "pitch_roll_deg",
+    "refine_per_pair", "resample", "rotation_angle_deg", "sampson_px", "save_calibration", "signed_disparity_px",
+    "split_along_gravity_mm", "transfer_residual_px", "vertical_plane_normal", "weak_axis_name", "weak_axis_vector",
+]
