@@ -1,0 +1,131 @@
+"""`applepheno sim`: recorded pairs, training datasets and a preview sheet from the synthetic orchard."""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+from pathlib import Path
+
+from tqdm import tqdm
+
+from applepheno.device.profiles import load_profile
+from applepheno.errors import UserError
+from applepheno.sim.scene import Knobs
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {v}")
+    return v
+
+
+def _knobs(args: argparse.Namespace) -> Knobs:
+    k = Knobs()
+    if args.misalign_deg is not None:
+        if args.misalign_deg < 0:
+            raise UserError(f"--misalign-deg: must be >= 0, got {args.misalign_deg}")
+        k.misalign_max_deg = args.misalign_deg
+    if args.distance is not None:
+        lo, hi = (v * 1000.0 for v in args.distance)
+        if not 500 <= lo <= hi <= 20000:
+            raise UserError(f"--distance: need 0.5 <= MIN <= MAX <= 20 (m), got {args.distance}")
+        k.distance_range_mm = (lo, hi)
+    if args.ideal:
+        ideal = Knobs.ideal()
+        ideal.distance_range_mm = k.distance_range_mm
+        k = ideal
+    return k
+
+
+def _pair_job(job: tuple) -> str:
+    from applepheno.sim.pairs import make_pair
+
+    phone, seed, index, out, scale, knobs, capture_json, sensor_orientation = job
+    return str(make_pair(load_profile(phone), seed, index, Path(out), scale, knobs, capture_json,
+                         sensor_orientation))
+
+
+def cmd_pairs(args: argparse.Namespace) -> int:
+    load_profile(args.phone)  # fail early on an unknown phone
+    if args.trees < 1:
+        raise UserError(f"--trees: must be at least 1, got {args.trees}")
+    knobs = _knobs(args)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs = [(args.phone, args.seed, i, str(out), args.scale, knobs, not args.no_capture_json,
+             args.sensor_orientation) for i in range(1, args.trees + 1)]
+    bar = tqdm(total=len(jobs), desc="sim pairs", unit="tree")
+    if args.workers > 1:
+        with mp.get_context("spawn").Pool(args.workers) as pool:
+            for _ in pool.imap_unordered(_pair_job, jobs):
+                bar.update()
+    else:
+        for job in jobs:
+            _pair_job(job)
+            bar.update()
+    bar.close()
+    print(f"wrote {len(jobs)} pairs to {out}")
+    return 0
+
+
+def cmd_dataset(args: argparse.Namespace) -> int:
+    from applepheno.sim.dataset import write_dataset
+
+    if args.images < 1:
+        raise UserError(f"--images: must be at least 1, got {args.images}")
+    if args.imgsz < 64:
+        raise UserError(f"--imgsz: must be at least 64, got {args.imgsz}")
+    path = write_dataset(Path(args.out), args.images, args.seed, args.imgsz, args.workers)
+    print(f"wrote {args.images} images; dataset description {path}")
+    return 0
+
+
+def cmd_preview(args: argparse.Namespace) -> int:
+    from applepheno.sim.preview import write_preview
+
+    path = write_preview(Path(args.out), args.scenes, args.seed, args.width)
+    print(f"wrote {path}")
+    return 0
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+    sub = parser.add_subparsers(dest="sim_command", metavar="SIMCOMMAND")
+
+    p = sub.add_parser("pairs", help="recorded phone pairs with EXIF, capture.json and truth.json")
+    p.add_argument("--phone", default="realme-gt-neo2", help="phone profile name or YAML path")
+    p.add_argument("--trees", type=int, default=1, help="number of trees (one folder each)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="output folder (gets tree_0001/, tree_0002/, ...)")
+    p.add_argument("--scale", type=_positive_float, default=1.0,
+                   help="linear resolution factor (0.25 = quarter-size, binned pixels)")
+    p.add_argument("--no-capture-json", action="store_true", help="leave capture.json out")
+    p.add_argument("--sensor-orientation", action="store_true",
+                   help="store landscape sensor pixels with EXIF Orientation 6, as phones do")
+    p.add_argument("--misalign-deg", type=float, default=None,
+                   help="max ultra-wide module rotation per axis, degrees (default 0.3; 0 = aligned)")
+    p.add_argument("--distance", type=float, nargs=2, metavar=("MIN_M", "MAX_M"), default=None,
+                   help="camera-to-tree distance range in m (default 2 3.5)")
+    p.add_argument("--ideal", action="store_true",
+                   help="no realism knobs: pinhole, aligned, level, no motion, no noise")
+    p.add_argument("--workers", type=int, default=1)
+    p.set_defaults(func=cmd_pairs)
+
+    d = sub.add_parser("dataset", help="labelled training images (Ultralytics YOLO format)")
+    d.add_argument("--images", type=int, default=300)
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--out", required=True)
+    d.add_argument("--imgsz", type=int, default=640, help="long side of each image, px")
+    d.add_argument("--workers", type=int, default=1)
+    d.set_defaults(func=cmd_dataset)
+
+    v = sub.add_parser("preview", help="contact sheet of a few scenes with labels and truth")
+    v.add_argument("--out", default="docs/img/sim_preview.png")
+    v.add_argument("--scenes", type=int, default=4)
+    v.add_argument("--seed", type=int, default=7)
+    v.add_argument("--width", type=int, default=420, help="width of each scene tile, px")
+    v.set_defaults(func=cmd_preview)

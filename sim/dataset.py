@@ -1,0 +1,120 @@
+"""Labelled training images in the Ultralytics YOLO format, from the same renderer as the pairs.
+
+Each image is one scene through the main camera of a random phone profile, rendered at the scale that
+makes its long side `imgsz` (portrait 3:4 kept, so no letterbox is baked in). The originals are split
+train/val with a fixed permutation drawn from the seed (the paper: 225 / 75 of 300); offline
+augmentation belongs to training.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+from tqdm import tqdm
+
+from applepheno.device.profiles import list_profiles, load_profile
+from applepheno.sim import sensor
+from applepheno.sim.cameras import make_cameras
+from applepheno.sim.pairs import atomic_write, vfov_half_deg
+from applepheno.sim.render import render
+from applepheno.sim.scene import Knobs, make_scene
+from applepheno.sim.truth import CLASS_NAMES, MIN_FRUIT_VISIBLE, Label, fruit_truth, labels_for
+
+VAL_FRACTION = 0.25
+
+
+@dataclass
+class TrainingImage:
+    rgb: np.ndarray
+    labels: list[Label]
+    phone: str
+    seed: list[int]
+
+
+def render_training_image(seed: list[int], imgsz: int = 640, knobs: Knobs | None = None) -> TrainingImage:
+    rng = np.random.default_rng(seed)
+    phones = list_profiles()
+    prof = load_profile(phones[int(rng.integers(len(phones)))])
+    knobs = knobs or Knobs()
+    scene = make_scene(rng, knobs, seed=seed, vfov_half_deg=vfov_half_deg(prof.main), wide=False)
+    scale = imgsz / max(prof.main.width_px, prof.main.height_px)
+    main, _ = make_cameras(prof, scene.rig, scale)
+    frame = render(scene, main)
+    rgb = sensor.add_noise(frame.rgb, scene.rig.noise_sigma, scene.rig.noise_seed)
+    fruits = fruit_truth(scene, main, frame, None)
+    return TrainingImage(rgb, labels_for(scene, main, frame, fruits), prof.name, list(seed))
+
+
+def yolo_lines(labels: list[Label], width_px: int, height_px: int) -> str:
+    rows = []
+    for lb in labels:
+        x1, y1, x2, y2 = lb.box
+        rows.append(f"{lb.cls} {(x1 + x2) / 2 / width_px:.6f} {(y1 + y2) / 2 / height_px:.6f} "
+                    f"{(x2 - x1) / width_px:.6f} {(y2 - y1) / height_px:.6f}")
+    return "\n".join(rows) + ("\n" if rows else "")
+
+
+def split_of(n_images: int, seed: int) -> list[str]:
+    """'train' or 'val' per image index, a fixed permutation of the seed."""
+    n_val = int(round(n_images * VAL_FRACTION))
+    order = np.random.default_rng([int(seed), 0x5EED]).permutation(n_images)
+    val = set(int(i) for i in order[:n_val])
+    return ["val" if i in val else "train" for i in range(n_images)]
+
+
+def _job(args: tuple[int, int, int, str, str, int]) -> tuple[int, int]:
+    seed, index, imgsz, split, out, quality = args
+    img = render_training_image([seed, index], imgsz)
+    name = f"sim_{seed}_{index:05d}"
+    ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(img.rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
+    assert ok
+    root = Path(out)
+    h, w = img.rgb.shape[:2]
+    atomic_write(root / "images" / split / f"{name}.jpg", jpg.tobytes())
+    atomic_write(root / "labels" / split / f"{name}.txt", yolo_lines(img.labels, w, h).encode())
+    return index, len(img.labels)
+
+
+def write_dataset(out: Path, n_images: int, seed: int, imgsz: int = 640, workers: int = 1,
+                  progress: bool = True) -> Path:
+    splits = split_of(n_images, seed)
+    for sub in ("images", "labels"):
+        for split in ("train", "val"):
+            (out / sub / split).mkdir(parents=True, exist_ok=True)
+    quality = Knobs().jpeg_quality
+    jobs = [(seed, i + 1, imgsz, splits[i], str(out), quality) for i in range(n_images)]
+    bar = tqdm(total=n_images, desc="sim dataset", unit="img", disable=not progress)
+    if workers > 1:
+        with mp.get_context("spawn").Pool(workers) as pool:
+            for _ in pool.imap_unordered(_job, jobs):
+                bar.update()
+    else:
+        for job in jobs:
+            _job(job)
+            bar.update()
+    bar.close()
+    data = {
+        "path": str(out.resolve()),
+        "train": "images/train",
+        "val": "images/val",
+        "nc": len(CLASS_NAMES),
+        "names": list(CLASS_NAMES),
+        # Not read by Ultralytics; records how the set was made.
+        "applepheno": {
+            "generator": "applepheno sim dataset",
+            "seed": seed, "images": n_images, "imgsz": imgsz,
+            "split": {"train": splits.count("train"), "val": splits.count("val"),
+                      "rule": "fixed permutation of the seed, 25 % val (paper: 225/75 of 300)"},
+            "originals_only": True,
+            "min_fruit_visible_fraction": MIN_FRUIT_VISIBLE,
+            "labels": "fruit: visible part; graft; trunk: stack of ~2:1 boxes from graft to first branches; "
+                      "whole_tree: root to top, crown included",
+        },
+    }
+    atomic_write(out / "data.yaml", yaml.safe_dump(data, sort_keys=False).encode())
+    return out / "data.yaml"

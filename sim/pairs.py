@@ -1,0 +1,185 @@
+"""Recorded pairs: main.jpg + ultrawide.jpg with the phone's EXIF, capture.json and truth.json.
+
+One scene per tree folder, rendered through both cameras of a phone profile. Files are written to a
+temporary name and moved into place (os.replace), so an interrupted run never leaves half a JPEG.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+from PIL.TiffImagePlugin import IFDRational
+
+from applepheno.device import camera2
+from applepheno.device.profiles import CameraSpec, PhoneProfile
+from applepheno.sim import sensor
+from applepheno.sim.cameras import ViewCamera, make_cameras, misalignment, scaled_spec
+from applepheno.sim.render import Frame, render
+from applepheno.sim.scene import Knobs, Scene, make_scene
+from applepheno.sim.truth import scene_truth
+
+# EXIF tags (TIFF/EXIF 2.32 numbers).
+TAG_MAKE, TAG_MODEL, TAG_ORIENTATION, TAG_SOFTWARE, TAG_DATETIME = 0x010F, 0x0110, 0x0112, 0x0131, 0x0132
+TAG_EXIF_IFD = 0x8769
+TAG_EXPOSURE, TAG_FNUMBER, TAG_ISO, TAG_DT_ORIGINAL, TAG_DT_DIGITIZED = 0x829A, 0x829D, 0x8827, 0x9003, 0x9004
+TAG_FOCAL, TAG_FOCAL_35, TAG_WIDTH, TAG_HEIGHT, TAG_SUBSEC = 0x920A, 0xA405, 0xA002, 0xA003, 0x9291
+
+
+@dataclass
+class RenderedPair:
+    scene: Scene
+    profile: PhoneProfile
+    scale: float
+    main_cam: ViewCamera
+    uw_cam: ViewCamera
+    main_rgb: np.ndarray  # upright, after the sensor
+    uw_rgb: np.ndarray
+    frame_main: Frame
+    frame_uw: Frame
+    truth: dict
+
+
+def vfov_half_deg(spec: CameraSpec) -> float:
+    return math.degrees(math.atan2(spec.height_px / 2.0, spec.focal_px))
+
+
+def pair_scene(profile: PhoneProfile, seed: int | list[int], knobs: Knobs | None = None,
+               distance_mm: float | None = None) -> Scene:
+    rng = np.random.default_rng(seed)
+    return make_scene(rng, knobs or Knobs(), seed=seed, vfov_half_deg=vfov_half_deg(profile.main),
+                      distance_mm=distance_mm)
+
+
+def render_pair(profile: PhoneProfile, scene: Scene, scale: float = 1.0) -> RenderedPair:
+    """Both photos of one scene, with the realism knobs of the scene applied."""
+    rig = scene.rig
+    main, uw = make_cameras(profile, rig, scale)
+    frame_main = render(scene, main)
+    main_rgb = sensor.add_noise(frame_main.rgb, rig.noise_sigma, rig.noise_seed)
+
+    kappa = rig.uw_distortion_android
+    if sensor.has_distortion(kappa):
+        pad = sensor.distortion_padding(uw, kappa)
+        frame_uw = render(scene, uw.padded(*pad))
+        uw_rgb = sensor.distort(frame_uw.rgb, uw, pad, kappa)
+    else:
+        frame_uw = render(scene, uw)
+        uw_rgb = frame_uw.rgb
+    uw_rgb = sensor.ultrawide_tone(uw_rgb, rig, scene.knobs.uw_vignetting)
+    uw_rgb = sensor.add_noise(uw_rgb, rig.noise_sigma * 1.6, rig.noise_seed + 1)
+    truth = scene_truth(scene, profile.name, main, uw, frame_main, frame_uw, scale)
+    return RenderedPair(scene, profile, scale, main, uw, main_rgb, uw_rgb, frame_main, frame_uw, truth)
+
+
+# --- files ------------------------------------------------------------------------------------------------
+
+def exif_bytes(profile: PhoneProfile, spec: CameraSpec, width_px: int, height_px: int, orientation: int,
+               datetime: str, exposure_s: float, iso: int) -> bytes:
+    """EXIF as the phone writes it: Make/Model from the profile, the lens focal length and its 35 mm value."""
+    exif = Image.Exif()
+    exif[TAG_MAKE] = profile.make
+    exif[TAG_MODEL] = profile.models[0]
+    exif[TAG_ORIENTATION] = orientation
+    exif[TAG_SOFTWARE] = "applepheno sim"
+    exif[TAG_DATETIME] = datetime
+    ifd = exif.get_ifd(TAG_EXIF_IFD)
+    ifd[TAG_EXPOSURE] = IFDRational(1, max(1, round(1.0 / exposure_s)))
+    ifd[TAG_FNUMBER] = IFDRational(18, 10)
+    ifd[TAG_ISO] = iso
+    ifd[TAG_DT_ORIGINAL] = datetime
+    ifd[TAG_DT_DIGITIZED] = datetime
+    ifd[TAG_FOCAL] = IFDRational(round(spec.focal_mm * 1000), 1000)
+    ifd[TAG_FOCAL_35] = int(round(spec.focal_35mm))
+    ifd[TAG_WIDTH] = width_px
+    ifd[TAG_HEIGHT] = height_px
+    return exif.tobytes()
+
+
+def encode_jpeg(rgb_upright: np.ndarray, profile: PhoneProfile, spec: CameraSpec, datetime: str, quality: int,
+                sensor_orientation: bool, exposure_s: float, iso: int) -> bytes:
+    """JPEG bytes; with sensor_orientation the pixels are the landscape array and Orientation is 6."""
+    if sensor_orientation:
+        # Orientation 6 = show rotated 90 degrees clockwise, so store the upright image turned counter-clockwise.
+        pixels = np.ascontiguousarray(np.rot90(rgb_upright, k=1))
+        orientation = 6
+    else:
+        pixels = rgb_upright
+        orientation = 1
+    h, w = pixels.shape[:2]
+    exif = exif_bytes(profile, spec, w, h, orientation, datetime, exposure_s, iso)
+    buf = io.BytesIO()
+    Image.fromarray(pixels).save(buf, "JPEG", quality=int(quality), exif=exif, subsampling=2)
+    return buf.getvalue()
+
+
+def capture_dict(pair: RenderedPair) -> dict:
+    """capture.json content through camera2's writer: poses, intrinsics, the distortion rendered, gravity."""
+    prof, rig = pair.profile, pair.scene.rig
+    r_ideal = camera2.R_C_FROM_D_IDEAL
+    main_spec = scaled_spec(prof.main, pair.scale)
+    uw_spec = scaled_spec(prof.ultrawide, pair.scale)
+    main = camera2.camera_dict(pair.main_cam.intrinsics, r_ideal, np.zeros(3), (0.0,) * 5,
+                               main_spec.pixel_size_um, main_spec.focal_mm)
+    r_uw = misalignment(rig) @ r_ideal
+    pos_uw = r_ideal.T @ (np.asarray(prof.baseline_mm, dtype=float) / 1000.0)
+    uw = camera2.camera_dict(pair.uw_cam.intrinsics, r_uw, pos_uw, tuple(rig.uw_distortion_android),
+                             uw_spec.pixel_size_um, uw_spec.focal_mm)
+    down = pair.main_cam.dir_to_cam(np.array([0.0, 1.0, 0.0]))
+    gravity = -9.80665 * (r_ideal.T @ down)
+    return camera2.capture_dict(main, uw, gravity)
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+def _add_seconds(stamp: str, seconds: int) -> str:
+    date, clock = stamp.split(" ")
+    h, m, s = (int(v) for v in clock.split(":"))
+    total = min(h * 3600 + m * 60 + s + seconds, 86399)
+    return f"{date} {total // 3600:02d}:{total // 60 % 60:02d}:{total % 60:02d}"
+
+
+def write_pair(pair: RenderedPair, out_dir: Path, capture_json: bool = True, sensor_orientation: bool = False) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    prof, rig = pair.profile, pair.scene.rig
+    main_spec = scaled_spec(prof.main, pair.scale)
+    uw_spec = scaled_spec(prof.ultrawide, pair.scale)
+    exposure = 1.0 / 250.0 if pair.scene.light.sunny else 1.0 / 100.0
+    # The ultra-wide photo is taken a moment after the main one (the paper replays touches).
+    uw_time = _add_seconds(rig.datetime, 1)
+    main_jpg = encode_jpeg(pair.main_rgb, prof, main_spec, rig.datetime, rig.jpeg_quality, sensor_orientation,
+                           exposure, 100)
+    uw_jpg = encode_jpeg(pair.uw_rgb, prof, uw_spec, uw_time, rig.jpeg_quality, sensor_orientation,
+                         exposure, 160)
+    atomic_write(out_dir / "main.jpg", main_jpg)
+    atomic_write(out_dir / "ultrawide.jpg", uw_jpg)
+    if capture_json:
+        atomic_write(out_dir / "capture.json", json.dumps(capture_dict(pair), indent=1).encode())
+    truth = dict(pair.truth)
+    truth["files"] = {"sensor_orientation": sensor_orientation, "capture_json": capture_json,
+                      "datetime_main": rig.datetime, "datetime_ultrawide": uw_time}
+    atomic_write(out_dir / "truth.json", json.dumps(truth, indent=1).encode())
+
+
+def tree_seed(seed: int, index: int) -> list[int]:
+    """Seed of tree folder `index` (1-based) in a run with --seed `seed`: independent streams per tree."""
+    return [int(seed), int(index)]
+
+
+def make_pair(profile: PhoneProfile, seed: int, index: int, out_root: Path, scale: float, knobs: Knobs,
+              capture_json: bool, sensor_orientation: bool) -> Path:
+    scene = pair_scene(profile, tree_seed(seed, index), knobs)
+    pair = render_pair(profile, scene, scale)
+    out = out_root / f"tree_{index:04d}"
+    write_pair(pair, out, capture_json, sensor_orientation)
+    return out

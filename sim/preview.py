@@ -1,0 +1,70 @@
+"""Contact sheet: a few scenes with their labels drawn and the truth written beside them."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from applepheno.device.profiles import list_profiles, load_profile
+from applepheno.sim.pairs import pair_scene, render_pair
+from applepheno.sim.scene import Knobs
+
+COLORS = {0: (255, 60, 60), 1: (60, 140, 255), 2: (40, 230, 40), 3: (255, 220, 0)}  # RGB per class
+
+
+def draw_labels(rgb: np.ndarray, labels: list[dict], thickness: int = 1) -> np.ndarray:
+    out = rgb.copy()
+    for lb in labels:
+        x1, y1, x2, y2 = (int(round(v)) for v in lb["box_px"])
+        cv2.rectangle(out, (x1, y1), (x2 - 1, y2 - 1), COLORS[lb["cls"]], thickness)
+    return out
+
+
+def truth_lines(truth: dict) -> list[str]:
+    t = truth["tree"]
+    fr = truth["fruits"]
+    vis = [f for f in fr if f["visible_fraction"] >= truth["label_rules"]["min_fruit_visible_fraction"]]
+    hd = [f["horizontal_diameter_mm"] for f in fr]
+    cam = truth["camera"]
+    return [
+        f"{truth['phone']}  seed {truth['seed']}",
+        f"distance {cam['distance_mm'] / 1000:.2f} m  pitch {cam['pitch_deg']:+.1f}  roll {cam['roll_deg']:+.1f}",
+        f"trunk {t['trunk_diameter_mm']:.1f} mm  ground {t['ground_diameter_mm']:.1f} mm",
+        f"height {t['tree_height_mm'] / 1000:.2f} m  lean {t['lean_deg']:.1f} deg",
+        f"fruit {len(fr)} ({len(vis)} labelled)  {min(hd):.0f}-{max(hd):.0f} mm" if hd else "no fruit",
+        "sun" if truth["knobs"]["drawn"]["sunny"] else "overcast",
+    ]
+
+
+def contact_sheet(n: int = 4, seed: int = 7, width_px: int = 420) -> np.ndarray:
+    """n scenes (main camera, labels drawn) with the ultra-wide photo and the truth under each."""
+    tiles = []
+    phones = list_profiles()
+    for i in range(n):
+        prof = load_profile(phones[i % len(phones)])
+        scene = pair_scene(prof, [seed, i + 1], Knobs())
+        scale = width_px / prof.main.width_px
+        pair = render_pair(prof, scene, scale)
+        main = draw_labels(pair.main_rgb, pair.truth["labels"])
+        uw = cv2.resize(pair.uw_rgb, (width_px, round(width_px * pair.uw_rgb.shape[0] / pair.uw_rgb.shape[1])),
+                        interpolation=cv2.INTER_AREA)
+        text = np.full((130, width_px, 3), 255, np.uint8)
+        for k, line in enumerate(truth_lines(pair.truth)):
+            cv2.putText(text, line, (6, 18 + 20 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+        tiles.append(np.concatenate([main, np.full((4, width_px, 3), 255, np.uint8), uw, text], axis=0))
+    h = max(t.shape[0] for t in tiles)
+    tiles = [np.concatenate([t, np.full((h - t.shape[0], width_px, 3), 255, np.uint8)]) for t in tiles]
+    gap = np.full((h, 6, 3), 255, np.uint8)
+    row = [tiles[0]]
+    for t in tiles[1:]:
+        row += [gap, t]
+    return np.concatenate(row, axis=1)
+
+
+def write_preview(out: Path, n: int = 4, seed: int = 7, width_px: int = 420) -> Path:
+    sheet = contact_sheet(n, seed, width_px)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+    return out

@@ -1,0 +1,570 @@
+"""The orchard scene: a row of tall-spindle apple trees seen by a phone on a tripod.
+
+World frame W (mm): the tripod's level frame. Origin at the main camera's optical centre, X right along
+the row, Y down (gravity), Z forward, horizontal, towards the tree row. The ground is the plane
+Y = camera_height_mm; the front row stands on Z = distance_mm, the back row 3.5 m further.
+
+Every random choice is drawn from the one np.random.Generator passed in, in a fixed order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+ROW_SPACING_MM = 3500.0  # section 2.1
+
+# The paper's mean ratio of ground (graft) diameter to trunk diameter (section 2.7).
+GROUND_TO_TRUNK_RATIO = 2.18
+
+
+@dataclass
+class Tube:
+    """A straight tube with a radius profile along its axis: trunk, branch or post.
+
+    r(s) = np.interp(s, s_knots, r_knots) for s in [0, length_mm] measured from p0 along `axis`.
+    """
+
+    p0: np.ndarray
+    axis: np.ndarray  # unit vector
+    length_mm: float
+    s_knots: np.ndarray
+    r_knots: np.ndarray
+    material: str  # "bark" or "post"
+    color: np.ndarray  # linear RGB in [0, 1]
+    tex_offset: tuple[float, float]
+    tree: int  # index into Scene.trees, -1 for posts
+    kind: str  # "trunk", "branch", "post"
+    obj_id: int = 0
+
+    def radius_mm(self, s: np.ndarray | float) -> np.ndarray:
+        return np.interp(s, self.s_knots, self.r_knots)
+
+    def point(self, s: float) -> np.ndarray:
+        return self.p0 + s * self.axis
+
+
+@dataclass
+class Fruit:
+    """An apple: a spheroid, equatorial radius along the horizontal, polar radius along `axis`."""
+
+    center: np.ndarray
+    axis: np.ndarray  # unit, near world "up" (-Y)
+    r_equator_mm: float
+    r_polar_mm: float
+    base_color: np.ndarray
+    blush_color: np.ndarray
+    blush_dir: np.ndarray  # unit, the sunny side of the fruit
+    blush_amount: float
+    tex_offset: tuple[float, float]
+    tree: int
+    motion_mm: np.ndarray  # displacement between the main and the ultra-wide exposure
+    obj_id: int = 0
+
+    @property
+    def horizontal_diameter_mm(self) -> float:
+        return 2.0 * self.r_equator_mm
+
+    @property
+    def vertical_diameter_mm(self) -> float:
+        return 2.0 * self.r_polar_mm
+
+
+@dataclass
+class Leaves:
+    """Many flat elliptical leaves: centre, half-length and half-width vectors, colour."""
+
+    center: np.ndarray  # (N, 3)
+    half_u: np.ndarray  # (N, 3) along the midrib
+    half_v: np.ndarray  # (N, 3)
+    color: np.ndarray  # (N, 3) linear RGB
+    motion_mm: np.ndarray  # (N, 3)
+    tree: int
+    obj_id: int = 0
+
+
+@dataclass
+class Tree:
+    index: int
+    row: int  # 0 front (target row), 1 back row
+    base_mm: np.ndarray  # root: trunk axis at the ground
+    axis: np.ndarray  # unit trunk (leader) direction, up-ish
+    lean_deg: float
+    lean_azimuth_deg: float  # direction of lean around the vertical, 0 = +X (right), 90 = away from camera
+    graft_height_mm: float  # along the axis from the root
+    trunk_diameter_mm: float  # at 10 cm above the graft
+    ground_diameter_mm: float  # at the graft union
+    first_branch_s_mm: float  # along the axis
+    height_mm: float  # vertical, root to top of the highest branch
+    trunk: Tube
+    branches: list[Tube]
+    leaves: Leaves
+    fruits: list[Fruit]
+
+
+@dataclass
+class Wire:
+    p0: np.ndarray
+    p1: np.ndarray
+    radius_mm: float
+    obj_id: int = 0
+
+
+@dataclass
+class Light:
+    sunny: bool
+    sun_dir: np.ndarray  # unit vector towards the sun (world)
+    sun: float  # direct light strength
+    ambient: float
+    sky_top: np.ndarray  # linear RGB
+    sky_horizon: np.ndarray
+    cloud_cover: float  # 0..1
+    tint: np.ndarray  # white balance of the light
+
+
+@dataclass
+class Knobs:
+    """Realism knobs and their drawn values; everything lands in truth.json."""
+
+    distance_range_mm: tuple[float, float] = (2000.0, 3500.0)
+    misalign_max_deg: float = 0.3
+    pitch_max_deg: float = 3.0
+    roll_max_deg: float = 3.0
+    uw_exposure_range: tuple[float, float] = (0.68, 0.85)  # ultra-wide darker (Fig. 5)
+    uw_color_shift: float = 0.04  # per-channel gain spread
+    uw_vignetting: float = 0.25  # corner darkening of the ultra-wide
+    noise_sigma: float = 1.5  # 8-bit DN, main camera; the smaller ultra-wide pixels get 1.6x
+    jpeg_quality: int = 92
+    uw_distortion: float = 1.0  # scale of the ultra-wide barrel distortion (0 = pinhole)
+    fruit_motion_mm: float = 1.5  # max displacement between exposures
+    leaf_motion_mm: float = 4.0
+    aim_to_fit: bool = True  # tilt the phone up just enough to fit the tree top in the main view
+
+    @staticmethod
+    def ideal() -> Knobs:
+        """No realism: pinhole cameras, aligned modules, level phone, nothing moves, no noise."""
+        return Knobs(misalign_max_deg=0.0, pitch_max_deg=0.0, roll_max_deg=0.0, uw_exposure_range=(1.0, 1.0),
+                     uw_color_shift=0.0, uw_vignetting=0.0, noise_sigma=0.0, jpeg_quality=97,
+                     uw_distortion=0.0, fruit_motion_mm=0.0, leaf_motion_mm=0.0)
+
+
+@dataclass
+class Rig:
+    """Where the phone is and how its two cameras sit (drawn from the knobs)."""
+
+    camera_height_mm: float
+    distance_mm: float  # main camera centre to the target trunk axis at the ground, horizontally
+    pitch_deg: float  # up positive: aim + random
+    aim_pitch_deg: float
+    roll_deg: float
+    misalign_deg: tuple[float, float, float]  # ultra-wide module rotation about X, Y, Z (camera2 Euler)
+    uw_gain: float
+    uw_color_gain: tuple[float, float, float]
+    uw_distortion_android: tuple[float, float, float, float, float]  # upright, Android order k1 k2 k3 p1 p2
+    noise_sigma: float
+    jpeg_quality: int
+    noise_seed: int
+    datetime: str  # EXIF DateTimeOriginal
+
+
+@dataclass
+class Scene:
+    seed: int | None
+    knobs: Knobs
+    rig: Rig
+    light: Light
+    trees: list[Tree]
+    posts: list[Tube]
+    wires: list[Wire]
+    ground_y_mm: float
+    row_z_mm: float
+    soil_half_width_mm: float
+    hedge_z_mm: float  # a far foliage wall: rows beyond the back row
+    hedge_top_mm: float  # height above ground
+    target: int  # index of the measured tree
+    objects: list[tuple[str, int, int]] = field(default_factory=list)  # obj_id -> (kind, tree, index)
+    extra_fruits: list[Fruit] = field(default_factory=list)  # test objects that belong to no tree
+
+    def all_fruits(self) -> list[Fruit]:
+        return [f for t in self.trees for f in t.fruits] + self.extra_fruits
+
+    def all_tubes(self) -> list[Tube]:
+        return [tb for t in self.trees for tb in (t.trunk, *t.branches)] + self.posts
+
+
+# --- helpers -----------------------------------------------------------------------------------------
+
+def unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.cross for two 3-vectors, without its generic-axis overhead (called thousands of times)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def up_vector() -> np.ndarray:
+    return np.array([0.0, -1.0, 0.0])
+
+
+def direction(azimuth_deg: float, elevation_deg: float) -> np.ndarray:
+    """World direction: azimuth 0 = +X, 90 = +Z (away from camera); elevation up positive."""
+    a, e = math.radians(azimuth_deg), math.radians(elevation_deg)
+    return np.array([math.cos(e) * math.cos(a), -math.sin(e), math.cos(e) * math.sin(a)])
+
+
+def perpendicular_basis(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors perpendicular to `axis`, fixed in the world (so both cameras see one texture)."""
+    ref = np.array([0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    b1 = unit(cross3(axis, ref))
+    b2 = cross3(axis, b1)
+    return b1, b2
+
+
+def hsv_color(rng: np.random.Generator, h: float, s: float, v: float, jitter: tuple[float, float, float],
+              n: int | None = None) -> np.ndarray:
+    """RGB in [0, 1] from jittered HSV (hue in degrees); one colour, or (n, 3) when n is given."""
+    size = 1 if n is None else n
+    hh = (h + rng.uniform(-jitter[0], jitter[0], size)) % 360.0
+    ss = np.clip(s + rng.uniform(-jitter[1], jitter[1], size), 0, 1)
+    vv = np.clip(v + rng.uniform(-jitter[2], jitter[2], size), 0, 1)
+    # The standard HSV formula: channel k peaks where the hue is k * 120 degrees away.
+    k = (np.array([5.0, 3.0, 1.0])[None, :] + hh[:, None] / 60.0) % 6.0
+    rgb = vv[:, None] - (vv * ss)[:, None] * np.clip(np.minimum(k, 4.0 - k), 0.0, 1.0)
+    return rgb[0] if n is None else rgb
+
+
+# --- the tree ------------------------------------------------------------------------------------------
+
+def trunk_profile(trunk_d: float, ground_d: float, graft_s: float, sigma: float, top_d: float,
+                  length: float) -> tuple[np.ndarray, np.ndarray]:
+    """Radius knots of the leader: linear taper, a graft-union bulge, a thick rootstock below it.
+
+    Knots are dense around the graft so np.interp follows the bulge to a fraction of a millimetre.
+    """
+    s_ref = graft_s + 100.0
+
+    def lin(s: np.ndarray) -> np.ndarray:
+        return trunk_d + (top_d - trunk_d) * (s - s_ref) / (length - s_ref)
+
+    amp = ground_d - lin(np.array(graft_s))
+    s = np.unique(np.concatenate([np.linspace(0.0, graft_s + 6 * sigma, 121),
+                                  np.linspace(graft_s + 6 * sigma, length, 40)]))
+    g = np.exp(-0.5 * ((s - graft_s) / sigma) ** 2)
+    bump = np.where(s >= graft_s, amp * g, amp * (0.45 + 0.55 * g))
+    # A little root flare where the rootstock meets the soil.
+    flare = 0.12 * ground_d * np.exp(-s / 25.0)
+    d = lin(s) + bump + flare
+    return s, d / 2.0
+
+
+def make_tree(rng: np.random.Generator, index: int, row: int, base_xz: tuple[float, float], ground_y: float,
+              height_mm: float | None = None, leaf_scale: float = 1.0, leaf_count_scale: float = 1.0,
+              n_fruit: int | None = None) -> Tree:
+    """A tall-spindle apple tree standing at base_xz on the ground."""
+    up = up_vector()
+    height = float(height_mm if height_mm is not None else rng.uniform(2000.0, 3800.0))
+    lean = float(min(abs(rng.normal(0.0, 6.0)), 15.0))
+    lean_az = float(rng.uniform(0.0, 360.0))
+    axis = unit(np.cos(math.radians(lean)) * up + math.sin(math.radians(lean)) * direction(lean_az, 0.0))
+    base = np.array([base_xz[0], ground_y, base_xz[1]])
+    trunk_d = float(rng.uniform(20.0, 60.0))
+    ratio = float(np.clip(rng.normal(GROUND_TO_TRUNK_RATIO, 0.18), 1.75, 2.7))
+    ground_d = trunk_d * ratio
+    graft_s = float(rng.uniform(100.0, 300.0))
+    sigma = float(rng.uniform(22.0, 36.0))
+    top_d = float(rng.uniform(7.0, 11.0))
+    leader_len = height / math.cos(math.radians(lean))
+    s_knots, r_knots = trunk_profile(trunk_d, ground_d, graft_s, sigma, top_d, leader_len)
+    bark = hsv_color(rng, 28.0, 0.3, 0.46, (8.0, 0.1, 0.08))
+    trunk = Tube(base, axis, leader_len, s_knots, r_knots, "bark", bark,
+                 (float(rng.uniform(0, 1e4)), float(rng.uniform(0, 1e4))), index, "trunk")
+
+    # Branches: a spiral of short, near-horizontal scaffolds, longest at the bottom (tall spindle).
+    first_s = float(rng.uniform(550.0, 900.0))
+    n_branch = int(rng.integers(14, 28))
+    top_s = leader_len - 150.0
+    max_len = float(rng.uniform(450.0, 800.0))
+    branches: list[Tube] = []
+    phase = float(rng.uniform(0, 360))
+    b1, b2 = perpendicular_basis(axis)
+    for k in range(n_branch):
+        s = first_s + (top_s - first_s) * (k / max(n_branch - 1, 1)) ** 0.9 + rng.uniform(-40, 40)
+        s = float(np.clip(s, first_s, top_s))
+        frac = (s - first_s) / max(top_s - first_s, 1.0)
+        length = max_len * (1.0 - 0.75 * frac) * rng.uniform(0.75, 1.2)
+        az = phase + 137.5 * k + rng.uniform(-20, 20)
+        # Tall-spindle trees are narrow across the row: squash branch directions along Z.
+        d = direction(az, 0.0)
+        d = unit(d * np.array([1.0, 1.0, 0.6]))
+        elev = rng.uniform(-25.0, 15.0)
+        start = trunk.point(s)
+        r_leader = float(trunk.radius_mm(s))
+        r0 = max(3.0, r_leader * rng.uniform(0.35, 0.55))
+        r_tip = 2.5
+        # Two pieces: out at `elev`, then drooping under fruit load.
+        mid_len = length * 0.55
+        dir1 = unit(math.cos(math.radians(elev)) * d + math.sin(math.radians(elev)) * up)
+        droop = elev - rng.uniform(10.0, 35.0)
+        dir2 = unit(math.cos(math.radians(droop)) * d + math.sin(math.radians(droop)) * up)
+        r_mid = r0 + (r_tip - r0) * 0.55
+        tex = (float(rng.uniform(0, 1e4)), float(rng.uniform(0, 1e4)))
+        branches.append(Tube(start, dir1, mid_len, np.array([0.0, mid_len]), np.array([r0, r_mid]), "bark",
+                             bark, tex, index, "branch"))
+        p_mid = start + mid_len * dir1
+        branches.append(Tube(p_mid, dir2, length - mid_len, np.array([0.0, length - mid_len]),
+                             np.array([r_mid, r_tip]), "bark", bark, (tex[0], tex[1] + mid_len), index, "branch"))
+
+    # Tree height: root to the top of the highest branch (section 2.1), vertical.
+    tops = [trunk.point(leader_len)] + [br.point(br.length_mm) for br in branches]
+    height_true = max(float((p - base) @ up) for p in tops)
+
+    leaves = _make_leaves(rng, index, trunk, branches, first_s, leaf_scale, leaf_count_scale)
+    fruits = _make_fruits(rng, index, branches, n_fruit)
+    return Tree(index, row, base, axis, lean, lean_az, graft_s, trunk_d, float(2 * trunk.radius_mm(graft_s)),
+                first_s, height_true, trunk, branches, leaves, fruits)
+
+
+def _make_leaves(rng: np.random.Generator, tree: int, trunk: Tube, branches: list[Tube], first_s: float,
+                 leaf_scale: float, count_scale: float) -> Leaves:
+    """Leaf clusters along branches and the upper leader; leaves point outwards, random tilt."""
+    anchors = []
+    for br in branches:
+        n = max(2, int(round(br.length_mm / 40.0 * count_scale)))
+        s = rng.uniform(0.15, 1.0, n) * br.length_mm
+        anchors.append(br.p0 + s[:, None] * br.axis)
+    n_lead = max(4, int(round((trunk.length_mm - first_s) / 45.0 * count_scale)))
+    s = rng.uniform(first_s, trunk.length_mm, n_lead)
+    anchors.append(trunk.p0 + s[:, None] * trunk.axis)
+    anchor = np.concatenate(anchors)
+    per = rng.integers(4, 9, len(anchor))
+    centers = np.repeat(anchor, per, axis=0)
+    n = len(centers)
+    # Each leaf sits on a short petiole: offset 40-110 mm from its anchor in a random direction.
+    off = unit(rng.normal(size=(n, 3)) * np.array([1.0, 0.7, 1.0]))
+    centers = centers + off * rng.uniform(30.0, 110.0, (n, 1)) * leaf_scale
+    length = rng.uniform(28.0, 45.0, (n, 1)) * leaf_scale  # half-length: leaves 56-90 mm long
+    width = length * rng.uniform(0.42, 0.55, (n, 1))
+    u_dir = unit(off + rng.normal(scale=0.6, size=(n, 3)))
+    normal = unit(rng.normal(size=(n, 3)))
+    v_dir = unit(np.cross(normal, u_dir))
+    colors = hsv_color(rng, 95.0, 0.6, 0.5, (14.0, 0.15, 0.15), n)
+    motion = rng.uniform(-1.0, 1.0, (n, 3))
+    return Leaves(centers, u_dir * length, v_dir * width, colors, motion, tree)
+
+
+FRUIT_STYLES = {  # base hue/sat/val, blush hue/sat/val, blush amount range
+    "red": ((55.0, 0.55, 0.75), (356.0, 0.85, 0.62), (0.6, 1.0)),
+    "green": ((78.0, 0.65, 0.68), (30.0, 0.5, 0.6), (0.0, 0.25)),
+    "yellow": ((50.0, 0.7, 0.85), (12.0, 0.75, 0.7), (0.05, 0.45)),
+}
+
+
+def _make_fruits(rng: np.random.Generator, tree: int, branches: list[Tube], n_fruit: int | None) -> list[Fruit]:
+    """Apples hanging under the branches; candidates drawn in one batch, overlapping ones rejected."""
+    n = int(n_fruit if n_fruit is not None else rng.integers(20, 81))
+    style = str(rng.choice(list(FRUIT_STYLES), p=[0.6, 0.2, 0.2]))
+    (bh, bs, bv), (rh, rs, rv), (a0, a1) = FRUIT_STYLES[style]
+    up = up_vector()
+    m = 3 * n
+    bi = rng.integers(len(branches), size=m)
+    s_frac = rng.uniform(0.1, 1.0, m)
+    r_e = rng.uniform(55.0, 95.0, m) / 2.0
+    r_p = r_e * rng.uniform(0.84, 1.06, m)  # apples are usually a little wider than tall
+    hang = rng.uniform(15.0, 45.0, m)
+    side = rng.uniform(-1.0, 1.0, m) * 40.0
+    tilt = unit(up + rng.normal(scale=0.08, size=(m, 3)))
+    base = hsv_color(rng, bh, bs, bv, (6.0, 0.08, 0.08), m)
+    blush = hsv_color(rng, rh, rs, rv, (6.0, 0.08, 0.1), m)
+    blush_dir = unit(rng.normal(size=(m, 3)) + np.array([0.0, -0.5, -0.8]))
+    amount = rng.uniform(a0, a1, m)
+    tex = rng.uniform(0, 1e4, (m, 2))
+    motion = rng.uniform(-1.0, 1.0, (m, 3))
+    centers = np.zeros((n, 3))
+    radii = np.zeros(n)
+    fruits: list[Fruit] = []
+    across = [unit(cross3(br.axis, up)) for br in branches]
+    for i in range(m):
+        if len(fruits) == n:
+            break
+        br = branches[int(bi[i])]
+        s = s_frac[i] * br.length_mm
+        r_here = br.r_knots[0] + (br.r_knots[-1] - br.r_knots[0]) * s_frac[i]
+        c = br.point(s) - up * (r_here + r_p[i] + hang[i]) + across[int(bi[i])] * side[i]
+        k = len(fruits)
+        gap = centers[:k] - c
+        if k and np.min(np.sqrt(np.einsum("ij,ij->i", gap, gap)) - radii[:k]) < r_e[i] + 4.0:
+            continue
+        centers[k], radii[k] = c, r_e[i]
+        fruits.append(Fruit(center=c, axis=tilt[i], r_equator_mm=float(r_e[i]), r_polar_mm=float(r_p[i]),
+                            base_color=base[i], blush_color=blush[i], blush_dir=blush_dir[i],
+                            blush_amount=float(amount[i]), tex_offset=(float(tex[i, 0]), float(tex[i, 1])),
+                            tree=tree, motion_mm=motion[i]))
+    return fruits
+
+
+# --- the whole scene ----------------------------------------------------------------------------------
+
+def make_light(rng: np.random.Generator) -> Light:
+    sunny = bool(rng.random() < 0.45)
+    sun_dir = direction(float(rng.uniform(-160.0, -20.0)), float(rng.uniform(20.0, 65.0)))
+    if sunny:
+        return Light(True, sun_dir, float(rng.uniform(0.75, 0.95)), float(rng.uniform(0.30, 0.42)),
+                     np.array([0.25, 0.45, 0.85]), np.array([0.72, 0.82, 0.95]), float(rng.uniform(0.0, 0.45)),
+                     np.array([1.0, 0.97, 0.92]))
+    grey = float(rng.uniform(0.70, 0.88))
+    return Light(False, sun_dir, float(rng.uniform(0.12, 0.3)), float(rng.uniform(0.62, 0.8)),
+                 np.array([grey * 0.82, grey * 0.85, grey * 0.9]), np.array([grey, grey, grey * 1.02]),
+                 float(rng.uniform(0.6, 1.0)), np.array([0.96, 0.98, 1.0]))
+
+
+def fit_distance_and_tilt(tree_height_mm: float, camera_height_mm: float, distance_mm: float,
+                          vfov_half_deg: float, max_distance_mm: float = 4000.0) -> tuple[float, float]:
+    """Distance and upward tilt that keep root and top of the tree in the main view, tilting as little as possible.
+
+    The phone looks horizontally when the tree fits that way; otherwise it moves back (up to
+    max_distance_mm) and tilts up just enough (the photographer centres the tree in the preview).
+    """
+    half = math.radians(0.9 * vfov_half_deg)
+    top = tree_height_mm + 150.0 - camera_height_mm
+    bottom = camera_height_mm + 150.0
+
+    def extent(d: float) -> tuple[float, float]:
+        return math.atan2(top, d), math.atan2(bottom, d)
+
+    d = distance_mm
+    while sum(extent(d)) > 2 * half and d < max_distance_mm:
+        d = min(max_distance_mm, d + 50.0)
+    up, down = extent(d)
+    tilt = max(0.0, up - half) - max(0.0, down - half)
+    return d, math.degrees(tilt)
+
+
+def make_rig(rng: np.random.Generator, knobs: Knobs, tree_height_mm: float, distance_mm: float | None,
+             vfov_half_deg: float) -> Rig:
+    cam_h = float(rng.uniform(1000.0, 1500.0))
+    dist = float(distance_mm if distance_mm is not None else rng.uniform(*knobs.distance_range_mm))
+    aim = 0.0
+    if knobs.aim_to_fit:
+        dist, aim = fit_distance_and_tilt(tree_height_mm, cam_h, dist, vfov_half_deg,
+                                          max(4000.0, knobs.distance_range_mm[1]))
+    pitch = aim + float(rng.uniform(-knobs.pitch_max_deg, knobs.pitch_max_deg))
+    roll = float(rng.uniform(-knobs.roll_max_deg, knobs.roll_max_deg))
+    mis = tuple(float(v) for v in rng.uniform(-knobs.misalign_max_deg, knobs.misalign_max_deg, 3))
+    gain = float(rng.uniform(*knobs.uw_exposure_range))
+    cg = tuple(float(v) for v in 1.0 + rng.uniform(-knobs.uw_color_shift, knobs.uw_color_shift, 3))
+    k = knobs.uw_distortion
+    kappa = (float(k * rng.uniform(0.02, 0.05)), float(k * rng.uniform(-0.004, 0.008)), 0.0,
+             float(k * rng.uniform(-3e-4, 3e-4)), float(k * rng.uniform(-3e-4, 3e-4)))
+    day = int(rng.integers(0, 60))
+    secs = int(rng.integers(8 * 3600, 18 * 3600))
+    month, dom = (6, 15 + day) if day < 16 else (7 if day < 47 else 8, (day - 16) % 31 + 1)
+    stamp = f"2022:{month:02d}:{dom:02d} {secs // 3600:02d}:{secs // 60 % 60:02d}:{secs % 60:02d}"
+    return Rig(cam_h, dist, pitch, aim, roll, mis, gain, cg, kappa, knobs.noise_sigma, knobs.jpeg_quality,
+               int(rng.integers(0, 2**31 - 1)), stamp)
+
+
+def make_scene(rng: np.random.Generator, knobs: Knobs | None = None, seed: int | None = None,
+               vfov_half_deg: float = 33.0, distance_mm: float | None = None, detail: float = 1.0,
+               wide: bool = True) -> Scene:
+    """A front row of trees (the target in the middle), a back row, posts, wires, a far hedge.
+
+    `vfov_half_deg` is the main camera's half vertical field of view (for aiming); `detail` scales the
+    number of leaves; `wide=False` leaves out the trees only the ultra-wide can see (training images).
+    """
+    knobs = knobs or Knobs()
+    target_height = float(rng.uniform(2000.0, 3800.0))
+    rig = make_rig(rng, knobs, target_height, distance_mm, vfov_half_deg)
+    light = make_light(rng)
+    ground_y = rig.camera_height_mm
+    row_z = rig.distance_mm
+    spacing = float(rng.uniform(1400.0, 2200.0))
+    trees: list[Tree] = []
+    target = 0
+    n_front, n_back = (3, 5) if wide else (2, 3)
+    for k in range(-n_front, n_front + 1):
+        x = k * spacing + rng.uniform(-120.0, 120.0) if k else 0.0
+        z = row_z + (rng.uniform(-80.0, 80.0) if k else 0.0)
+        h = target_height if k == 0 else float(np.clip(target_height + rng.normal(0, 250.0), 1900.0, 3900.0))
+        tree = make_tree(rng, len(trees), 0, (x, z), ground_y, h, leaf_count_scale=detail)
+        if k == 0:
+            target = len(trees)
+            # Centre the tree in view: shift it so the crown middle sits on the optical axis.
+            mid = tree.trunk.point(tree.trunk.length_mm * 0.5)
+            _shift_tree(tree, np.array([-mid[0], 0.0, 0.0]))
+        trees.append(tree)
+    back_shift = float(rng.uniform(0.0, spacing))
+    for k in range(-n_back, n_back + 1):
+        x = k * spacing + back_shift + rng.uniform(-100.0, 100.0)
+        h = float(np.clip(target_height + rng.normal(0, 300.0), 1900.0, 3900.0))
+        trees.append(make_tree(rng, len(trees), 1, (x, row_z + ROW_SPACING_MM), ground_y, h, leaf_scale=1.25,
+                               leaf_count_scale=0.45 * detail, n_fruit=int(rng.integers(10, 40))))
+
+    # Trellis: a post every ~9 m somewhere along each row, wires at fixed heights.
+    posts: list[Tube] = []
+    wires: list[Wire] = []
+    for z in (row_z - 150.0, row_z + ROW_SPACING_MM - 150.0):
+        post_spacing = float(rng.uniform(8000.0, 10000.0))
+        x0 = float(rng.uniform(-post_spacing, 0.0))
+        concrete = bool(rng.random() < 0.5)
+        color = np.array([0.55, 0.55, 0.52]) if concrete else hsv_color(rng, 30.0, 0.35, 0.42, (5, 0.05, 0.05))
+        post_h = float(rng.uniform(3000.0, 3600.0))
+        r = float(rng.uniform(40.0, 55.0))
+        for j in range(-2, 3):
+            x = x0 + j * post_spacing
+            posts.append(Tube(np.array([x, ground_y, z]), up_vector(), post_h, np.array([0.0, post_h]),
+                              np.array([r, r * 0.95]), "post", color, (float(rng.uniform(0, 1e4)), 0.0), -1,
+                              "post"))
+        for h in (600.0, 1200.0, 1800.0, 2500.0):
+            wires.append(Wire(np.array([-30000.0, ground_y - h, z]), np.array([30000.0, ground_y - h, z]), 1.3))
+
+    scene = Scene(seed=seed, knobs=knobs, rig=rig, light=light, trees=trees, posts=posts, wires=wires,
+                  ground_y_mm=ground_y, row_z_mm=row_z, soil_half_width_mm=float(rng.uniform(450.0, 800.0)),
+                  hedge_z_mm=row_z + 2 * ROW_SPACING_MM, hedge_top_mm=float(rng.uniform(2400.0, 3400.0)),
+                  target=target)
+    scale_motion(scene)
+    assign_ids(scene)
+    return scene
+
+
+def _shift_tree(tree: Tree, delta: np.ndarray) -> None:
+    tree.base_mm = tree.base_mm + delta
+    tree.trunk.p0 = tree.trunk.p0 + delta
+    for br in tree.branches:
+        br.p0 = br.p0 + delta
+    tree.leaves.center = tree.leaves.center + delta
+    for f in tree.fruits:
+        f.center = f.center + delta
+
+
+def scale_motion(scene: Scene) -> None:
+    """Turn unit random motions into mm with the knobs (so a knob of 0 freezes the scene)."""
+    for t in scene.trees:
+        t.leaves.motion_mm = t.leaves.motion_mm * scene.knobs.leaf_motion_mm
+        for f in t.fruits:
+            f.motion_mm = f.motion_mm * scene.knobs.fruit_motion_mm
+
+
+def assign_ids(scene: Scene) -> None:
+    """Object ids for the id buffer; 0 is background (sky, ground, hedge), 1 the wires."""
+    scene.objects = [("background", -1, 0), ("wire", -1, 0)]
+    for w in scene.wires:
+        w.obj_id = 1
+
+    def add(kind: str, tree: int, index: int) -> int:
+        scene.objects.append((kind, tree, index))
+        return len(scene.objects) - 1
+
+    for t in scene.trees:
+        t.trunk.obj_id = add("trunk", t.index, 0)
+        for j, br in enumerate(t.branches):
+            br.obj_id = add("branch", t.index, j)
+        t.leaves.obj_id = add("leaves", t.index, 0)
+        for j, f in enumerate(t.fruits):
+            f.obj_id = add("fruit", t.index, j)
+    for j, p in enumerate(scene.posts):
+        p.obj_id = add("post", -1, j)
+    for j, f in enumerate(scene.extra_fruits):
+        f.obj_id = add("fruit", -1, j)

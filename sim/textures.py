@@ -1,0 +1,67 @@
+"""Procedural textures: periodic noise tiles sampled in surface coordinates.
+
+Every tile is made once per process from a fixed seed (so textures cost nothing per scene and the
+same scene seed still gives the same bytes); scenes pick offsets, scales and colours with their own seed.
+Tiles are periodic (made in the Fourier domain), so sampling with cv2.BORDER_WRAP shows no seams.
+"""
+
+from __future__ import annotations
+
+from functools import cache
+
+import cv2
+import numpy as np
+
+TEXTURE_SEED = 20220624  # the day the paper's first orchard was photographed
+TILE_PX = 1024
+
+
+def periodic_noise(size: int, beta: float, seed: int, aspect: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
+    """A size x size tile of 1/f^beta noise, zero mean, unit std, float32, periodic in both axes.
+
+    `aspect` stretches the spectrum: (1, 8) makes streaks along x (bark fibres, grass blades).
+    """
+    rng = np.random.default_rng(seed)
+    white = rng.standard_normal((size, size))
+    fy = np.fft.fftfreq(size)[:, None] * aspect[0]
+    fx = np.fft.rfftfreq(size)[None, :] * aspect[1]
+    f = np.sqrt(fx * fx + fy * fy)
+    f[0, 0] = 1.0
+    spec = np.fft.rfft2(white) / f ** beta
+    spec[0, 0] = 0.0
+    tile = np.fft.irfft2(spec, s=(size, size))
+    tile = (tile - tile.mean()) / (tile.std() + 1e-12)
+    return tile.astype(np.float32)
+
+
+@cache
+def tile(name: str) -> np.ndarray:
+    """Named noise tiles; values roughly in [-3, 3]."""
+    specs = {
+        "bark": (1.2, 1, (1.0, 6.0)),       # fissures run along tile y (the trunk height)
+        "bark_fine": (0.8, 2, (1.0, 1.0)),
+        "grass": (0.9, 3, (1.0, 1.0)),
+        "grass_blades": (0.5, 4, (4.0, 1.0)),
+        "soil": (1.3, 5, (1.0, 1.0)),
+        "clouds": (1.6, 6, (1.0, 2.5)),
+        "speckle": (0.4, 7, (1.0, 1.0)),
+        "foliage": (1.0, 8, (1.0, 1.0)),
+        "hills": (1.8, 9, (1.0, 1.0)),
+    }
+    beta, k, aspect = specs[name]
+    t = periodic_noise(TILE_PX, beta, TEXTURE_SEED + k, aspect)
+    t.setflags(write=False)
+    return t
+
+
+def sample(name: str, u: np.ndarray, v: np.ndarray, texel_mm: float) -> np.ndarray:
+    """Sample tile `name` at surface coordinates u (tile x) and v (tile y), both in mm (float32 arrays)."""
+    t = tile(name)
+    inv = np.float32(1.0 / texel_mm)
+    mx = np.ascontiguousarray(u * inv, dtype=np.float32)
+    my = np.ascontiguousarray(v * inv, dtype=np.float32)
+    # cv2.remap wraps only within its float range; keep coordinates near the tile for precision.
+    n = np.float32(TILE_PX)
+    mx -= np.floor(mx / n) * n
+    my -= np.floor(my / n) * n
+    return cv2.remap(t, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
