@@ -15,7 +15,7 @@ the same single resampling, so the ultra-wide pixels are interpolated once.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -136,7 +136,10 @@ def virtual_focal_fast(main_img: np.ndarray, main_decoded: Intrinsics, uw_img: n
         main_v = main_img
     else:
         interp = cv2.INTER_AREA if s_main < 1 else cv2.INTER_LINEAR
-        main_v = cv2.resize(main_img, (virt.width_px, virt.height_px), interpolation=interp)
+        # Given fx/fy (no dsize) cv2.resize maps with exactly s_main; with a rounded dsize it would use
+        # dsize / size instead, shifting points by up to half a pixel from what `virt` says.
+        main_v = cv2.resize(main_img, None, fx=s_main, fy=s_main, interpolation=interp)
+        virt = replace(virt, width_px=main_v.shape[1], height_px=main_v.shape[0])
     uw_v = warp_ultrawide(uw_img, uw, virt, rotation, distortion)
     cam = VirtualCamera(virt, tuple(baseline_mm), focal_px / main_native.focal_px, focal_px / uw.focal_px,
                         "fast", main_native)
