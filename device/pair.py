@@ -272,8 +272,9 @@ def read_pair(path_or_paths: str | Path | tuple | list, phone: str | None = None
                 raise UserError(f"{info.path}: no EXIF metadata (no Make/Model, no focal length) and no "
                                 "capture.json; give --phone NAME")
         if user_baseline is None and not (capture and capture.baseline_mm()):
-            raise UserError(f"{main_info.path}: no phone profile for EXIF Make/Model "
-                            f"'{main_info.make}' / '{main_info.model}'; give --phone NAME or --baseline-mm "
+            which = (f"EXIF Make/Model '{main_info.make}' / '{main_info.model}'" if main_info.make or main_info.model
+                     else "a photo without EXIF Make/Model")
+            raise UserError(f"{main_info.path}: no phone profile for {which}; give --phone NAME or --baseline-mm "
                             "(EXIF-only mode)")
 
     cams, sources = {}, {}
