@@ -50,7 +50,7 @@ def _camera_lines(cam: PairCamera) -> list[str]:
 
 def describe_pair(pair: RecordedPair) -> str:
     phone = f"{pair.phone_display_name} (profile {pair.phone})" if pair.phone else "no profile (EXIF-only)"
-    b = ", ".join(f"{v:g}" for v in pair.baseline_mm)
+    b = ", ".join(f"{round(v, 3) + 0.0:g}" for v in pair.baseline_mm)  # no 2.7e-15 from a pose product
     out = [f"pair:       {pair.folder or '(two photos)'}",
            f"phone:      {phone}",
            f"geometry:   {pair.source}" + (f" ({pair.capture_path})" if pair.capture_path else "")]

@@ -231,7 +231,7 @@ def _baseline_vector(baseline_mm: float | tuple | list) -> tuple[float, float, f
 
 
 def _fmt_vec(b: tuple[float, ...]) -> str:
-    return "(" + ", ".join(f"{v:g}" for v in b) + ")"
+    return "(" + ", ".join(f"{round(v, 3) + 0.0:g}" for v in b) + ")"
 
 
 def read_pair(path_or_paths: str | Path | tuple | list, phone: str | None = None,
