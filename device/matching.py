@@ -65,7 +65,7 @@ class MatchResult:
 
 @dataclass(frozen=True)
 class MatchOptions:
-    min_score: float = 0.5  # NCC below this at the refined peak: "low score"
+    min_score: float = 0.6  # NCC below this at the refined peak: "low score"
     ambiguity_margin: float = 0.05  # a separate peak within this of the best: "ambiguous" ...
     ambiguity_ratio: float = 1.5  # ... or one whose NCC deficit 1 - s is below this times the best's
     min_prominence: float = 0.03  # a bump must stand this far above the valley to count as a separate peak
