@@ -270,10 +270,30 @@ def measure_fruit(fruit: ObjectDepth, objects: list[ObjectDepth], cam: Intrinsic
                       Value(centre * h_ratio, flag, depth, src))
 
 
+def select_target(objects: list[ObjectDepth], cam: Intrinsics) -> list[ObjectDepth]:
+    """The objects of the tree the phone was pointed at (section 2.1: the target is centred in view).
+
+    Neighbouring trees are partly in view and have trunks and fruit of their own; the target's whole-tree
+    box is the confident one nearest the image centre, and its parts are what lies inside it.
+    """
+    trees = [o for o in objects if o.cls_name == "whole_tree"]
+    if not trees:
+        return objects
+
+    def centrality(o: ObjectDepth) -> float:
+        return o.score * (1.0 - min(1.0, abs(o.center[0] - cam.cx_px) / cam.width_px))
+
+    tree = max(trees, key=centrality)
+    x1, y1, x2, y2 = tree.box
+    return [o for o in objects if o is tree or (o.cls_name != "whole_tree"
+                                                and x1 <= o.center[0] <= x2 and y1 <= o.center[1] <= y2)]
+
+
 def measure_tree(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptions | None = None,
                  down: np.ndarray | None = None) -> Phenotypes:
     """All five phenotypes of one tree; `cam` are the full-resolution main-photo intrinsics."""
     opts = opts or MeasureOptions()
+    objects = select_target(objects, cam)
     trunks = [o for o in objects if o.cls_name == "trunk"]
     grafts = [o for o in objects if o.cls_name == "graft"]
     trunk, incl = measure_trunk(trunks, objects, cam, opts)

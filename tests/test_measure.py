@@ -131,3 +131,17 @@ def test_tree_height_along_gravity_with_pitched_phone():
     with_gravity = measure_tree(objects, CAM, down=down).tree_height
     assert with_gravity.detail["posture"] == "gravity"
     assert with_gravity.value_mm == pytest.approx(2900.0, rel=0.01)
+
+
+def test_neighbouring_trees_parts_are_not_measured():
+    depth = 2500.0
+    target_whole = (1000.0, 300.0, 2000.0, 3500.0)
+    neighbour_whole = (0.0, 500.0, 600.0, 3400.0)
+    target_trunk = leaning_section_box((0.0, 900.0, depth), 60.0, 30.0, 0.0)
+    neighbour_trunk = leaning_section_box((-1200.0, 1000.0, depth + 200), 60.0, 55.0, 0.0)  # lower in the image
+    objects = [obj(0, "whole_tree", target_whole, None, 0.9), obj(1, "whole_tree", neighbour_whole, None, 0.95),
+               obj(2, "trunk", target_trunk, depth - 15), obj(3, "trunk", neighbour_trunk, depth + 172.5),
+               obj(4, "fruit", sphere_box((-1300.0, 0.0, depth), 70, 70), depth - 35)]
+    ph = measure_tree(objects, CAM)
+    assert ph.trunk_diameter.value_mm == pytest.approx(30.0, rel=0.02)
+    assert ph.fruits == []
