@@ -404,7 +404,7 @@ def estimate_from_correspondences(corr: Correspondences, opts: EstimateOptions |
                         f"(need {opts.min_keypoints} in each)", weak, corr, prior=prior)
     if len(corr) < opts.min_matches:
         return _refused(f"too few feature matches: {len(corr)} pass the ratio and mutual tests "
-                        f"(need {opts.min_matches}); too little distinctive texture or not the same scene",
+                        f"(need {opts.min_matches}): too little distinctive texture, or not the same scene",
                         weak, corr, prior=prior)
     rot_d, inl, res, jac = _fit_epipolar(corr, opts, fix_weak)
     basis = _basis(corr.b_hat, fix_weak)
@@ -413,8 +413,8 @@ def estimate_from_correspondences(corr: Correspondences, opts: EstimateOptions |
     frac = n_in / len(corr)
     f = corr.focal_px
     if n_in < opts.min_inliers or len(res) != n_in:
-        return _refused(f"too few inliers: {n_in} of {len(corr)} matches fit one relative rotation "
-                        f"(need {opts.min_inliers}); the photos may not show the same scene", weak, corr, n_in, prior)
+        return _refused(f"mismatched pair: only {n_in} of {len(corr)} feature matches fit one relative rotation "
+                        f"(need {opts.min_inliers}): not the same scene?", weak, corr, n_in, prior)
     sig = _sigma_deg(jac, res, basis)
     if fix_weak:
         sig[AXES.index(weak)] = weak_sigma_deg
@@ -426,11 +426,11 @@ def estimate_from_correspondences(corr: Correspondences, opts: EstimateOptions |
     turn = rotation_angle_deg(rot_d)
     strong = [s for a, s in zip(AXES, sig) if a != weak]
     if frac < opts.min_inlier_fraction:
-        return replace(est, ok=False, reason=f"only {100 * frac:.0f}% of {len(corr)} matches fit one relative "
-                       "rotation; the pair looks mismatched (not the same scene, or moving content)")
+        return replace(est, ok=False, reason=f"mismatched pair: only {100 * frac:.0f}% of {len(corr)} feature "
+                       "matches fit one relative rotation (not the same scene? moving content?)")
     if turn > opts.max_rotation_deg:
-        return replace(est, ok=False, reason=f"the matches imply a {turn:.1f} degree turn of the ultra-wide from "
-                       f"its expected pose (at most {opts.max_rotation_deg:g}); the pair looks mismatched")
+        return replace(est, ok=False, reason=f"mismatched pair: the matches imply a {turn:.1f} degree turn of the "
+                       f"ultra-wide from its expected pose (a module is off by at most {opts.max_rotation_deg:g})")
     if max(strong) > opts.max_sigma_deg:
         return replace(est, ok=False, reason=f"rotation poorly constrained (sigma {max(strong):.3f} degree); "
                        "the matched features cover too little of the image")
@@ -517,6 +517,28 @@ class Calibration:
             "rms_px": round(float(self.rms_px), 5),
             "captures": list(self.captures),
         }
+
+
+def capture_from_pair(path: str | Path, phone: str | None = None, baseline_mm: float | tuple | None = None,
+                      far: bool | None = None, opts: EstimateOptions | None = None,
+                      ) -> tuple[CalibrationCapture, str | None]:
+    """A recorded pair folder as a calibration capture (decoded no larger than features need), and its phone.
+
+    capture.json's rotation, if any, is not used: calibrating is for when there is none, or to check it.
+    """
+    from applepheno.device.pair import load_images, read_pair  # the reader pulls in EXIF parsing
+    from applepheno.device.virtual_focal import choose_jpeg_reduction
+
+    opts = opts or EstimateOptions()
+    pair = read_pair(path, phone=phone, baseline_mm=baseline_mm)
+    mi, ui = pair.main.intrinsics, pair.ultrawide.intrinsics
+    cam = feature_camera(mi, ui, opts.max_side_px, opts.upsample)
+    reduce = choose_jpeg_reduction(mi.width_px, mi.width_px * cam.focal_px / mi.focal_px)
+    main_img, uw_img, main_dec, uw_dec = load_images(pair, main_reduce=reduce, uw_reduce=1)
+    cap = CalibrationCapture(main_img, main_dec, uw_img, uw_dec, tuple(pair.baseline_mm), name=str(path),
+                             main_distortion=pair.main.distortion_opencv,
+                             uw_distortion=pair.ultrawide.distortion_opencv, far=far)
+    return cap, pair.phone
 
 
 def _capture_fit(cap: CalibrationCapture, prior: np.ndarray, opts: EstimateOptions,
@@ -831,10 +853,3 @@ def level_rotation(down_unit: Sequence[float]) -> np.ndarray:
     return np.stack([xl, d, zl])
 
 
-__all__ = [
-    "Calibration", "CalibrationCapture", "Correspondences", "EstimateOptions", "RotationEstimate", "calibrate",
-    "correspondences", "down_from_pitch_roll", "estimate_from_correspondences", "estimate_rotation",
-    "feature_camera", "height_along_gravity_mm", "level_rotation", "load_calibration", "pitch_roll_deg",
-    "refine_per_pair", "resample", "rotation_angle_deg", "sampson_px", "save_calibration", "signed_disparity_px",
-    "split_along_gravity_mm", "transfer_residual_px", "vertical_plane_normal", "weak_axis_name", "weak_axis_vector",
-]

@@ -75,6 +75,8 @@ def mutual_ratio_matches(desc_a: np.ndarray, desc_b: np.ndarray, norm: int,
     """Indices (ia, ib) of matches that pass the ratio test a->b and are mutual nearest neighbours."""
     if desc_a is None or desc_b is None or len(desc_a) < 2 or len(desc_b) < 2:
         return np.zeros(0, int), np.zeros(0, int)
+    if norm == cv2.NORM_L2:
+        return _l2_mutual_ratio(desc_a, desc_b, ratio)
     bf = cv2.BFMatcher(norm)
     ab = bf.knnMatch(desc_a, desc_b, k=2)
     ba = bf.match(desc_b, desc_a)
@@ -90,6 +92,38 @@ def mutual_ratio_matches(desc_a: np.ndarray, desc_b: np.ndarray, norm: int,
             ia.append(m.queryIdx)
             ib.append(m.trainIdx)
     return np.array(ia, int), np.array(ib, int)
+
+
+def _l2_mutual_ratio(desc_a: np.ndarray, desc_b: np.ndarray, ratio: float,
+                     rows: int = 1024) -> tuple[np.ndarray, np.ndarray]:
+    """Ratio test and mutual check from one pass over the distance matrix (a BLAS product per row block),
+    instead of two brute-force matcher runs."""
+    a_all = np.asarray(desc_a, np.float32)
+    b = np.asarray(desc_b, np.float32)
+    nb = np.einsum("ij,ij->i", b, b)
+    n_a = len(a_all)
+    best1 = np.empty(n_a, np.float32)
+    best2 = np.empty(n_a, np.float32)
+    idx1 = np.empty(n_a, np.int64)
+    col_best = np.full(len(b), np.inf, np.float32)
+    col_idx = np.full(len(b), -1, np.int64)
+    for start in range(0, n_a, rows):
+        a = a_all[start:start + rows]
+        d2 = np.einsum("ij,ij->i", a, a)[:, None] + nb[None, :] - 2.0 * (a @ b.T)
+        r = np.arange(len(a))
+        i1 = np.argmin(d2, axis=1)
+        v1 = d2[r, i1]
+        cm = np.argmin(d2, axis=0)
+        cv = d2[cm, np.arange(len(b))]
+        better = cv < col_best
+        col_best[better], col_idx[better] = cv[better], cm[better] + start
+        d2[r, i1] = np.inf
+        best1[start:start + len(a)], best2[start:start + len(a)] = v1, d2.min(axis=1)
+        idx1[start:start + len(a)] = i1
+    d1, d2nd = np.sqrt(np.maximum(best1, 0)), np.sqrt(np.maximum(best2, 0))
+    ia = np.arange(n_a)
+    keep = (d1 < ratio * d2nd) & (col_idx[idx1] == ia)
+    return ia[keep], idx1[keep]
 
 
 def match_images(img_a: np.ndarray, img_b: np.ndarray, detector: str = "sift", max_features: int = 4000,
