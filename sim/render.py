@@ -288,15 +288,19 @@ def draw_tube_chunk(scene: Scene, cam: ViewCamera, frame: Frame, tube: Tube, s_l
     v = (s_hit + tube.tex_offset[1]).astype(np.float32)
     shade = lambert(nx, ny, nz, light)
     if tube.material == "bark":
-        n1 = tx.sample("bark", u, v, texel_mm=0.45)[:, 0]
-        n2 = tx.sample("bark_fine", u, v, texel_mm=0.3)[:, 0]
-        n3 = tx.sample("foliage", u, v, texel_mm=3.0)[:, 0]  # lichen / colour blotches
-        val = 0.78 + 0.13 * n1 + 0.06 * n2 - 0.22 * np.clip(n1 - 1.2, 0.0, 2.0)
-        tint = 1.0 + 0.06 * n3
+        # Plates and blotches at the cm scale, fine grain, a few streaks, horizontal lenticels: texture in
+        # every direction, because our phones' baselines are vertical and matching runs along the trunk.
+        plates = tx.sample("soil", u, v, texel_mm=1.2)
+        fine = tx.sample("bark_fine", u, v, texel_mm=0.4)
+        streak = tx.sample("bark", u, v, texel_mm=0.6)
+        lent = np.clip(tx.sample("speckle", u * 0.35, v, texel_mm=0.5) - 1.7, 0.0, 1.0)
+        blotch = tx.sample("foliage", u, v, texel_mm=3.0)
+        val = 0.76 + 0.16 * plates + 0.07 * fine + 0.05 * streak + 0.35 * lent
+        tint = 1.0 + 0.07 * blotch
     else:
-        n1 = tx.sample("speckle", u, v, texel_mm=0.8)[:, 0]
-        n3 = tx.sample("soil", u, v, texel_mm=4.0)[:, 0]
-        val = 0.9 + 0.05 * n1 + 0.05 * n3
+        n1 = tx.sample("speckle", u, v, texel_mm=0.8)
+        n3 = tx.sample("soil", u, v, texel_mm=4.0)
+        val = 0.9 + 0.08 * n1 + 0.08 * n3
         tint = np.ones_like(val)
     if tube.kind == "trunk":
         # The rootstock below the graft union is a little darker and redder than the scion.
@@ -428,9 +432,9 @@ def draw_fruit(scene: Scene, cam: ViewCamera, frame: Frame, fruit: Fruit, light:
     lon = np.arctan2(px_ * f2[0] + py_ * f2[1] + pz_ * f2[2], px_ * f1[0] + py_ * f1[1] + pz_ * f1[2])
     u = (lon * fruit.r_equator_mm + fruit.tex_offset[0]).astype(np.float32)
     v = (along + fruit.tex_offset[1]).astype(np.float32)
-    streak = tx.sample("bark", u, v, texel_mm=0.35)[:, 0]
-    blotch = tx.sample("foliage", u, v, texel_mm=1.2)[:, 0]
-    dots = np.clip(tx.sample("speckle", u, v, texel_mm=0.25)[:, 0] - 2.0, 0.0, 1.0)
+    streak = tx.sample("bark", u, v, texel_mm=0.35)
+    blotch = tx.sample("foliage", u, v, texel_mm=1.2)
+    dots = np.clip(tx.sample("speckle", u, v, texel_mm=0.25) - 2.0, 0.0, 1.0)
     bd = cam.dir_to_cam(fruit.blush_dir)
     radial = np.stack([qx, qy, qz], axis=-1) / np.sqrt(qx * qx + qy * qy + qz * qz + 1e-9)[:, None]
     side = radial @ bd

@@ -55,13 +55,25 @@ def tile(name: str) -> np.ndarray:
 
 
 def sample(name: str, u: np.ndarray, v: np.ndarray, texel_mm: float) -> np.ndarray:
-    """Sample tile `name` at surface coordinates u (tile x) and v (tile y), both in mm (float32 arrays)."""
+    """Sample tile `name` at surface coordinates u (tile x) and v (tile y) in mm; result has u's shape."""
     t = tile(name)
     inv = np.float32(1.0 / texel_mm)
-    mx = np.ascontiguousarray(u * inv, dtype=np.float32)
-    my = np.ascontiguousarray(v * inv, dtype=np.float32)
+    shape = np.shape(u)
+    mx = np.asarray(u, dtype=np.float32) * inv
+    my = np.asarray(v, dtype=np.float32) * inv
     # cv2.remap wraps only within its float range; keep coordinates near the tile for precision.
     n = np.float32(TILE_PX)
     mx -= np.floor(mx / n) * n
     my -= np.floor(my / n) * n
-    return cv2.remap(t, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    if mx.ndim == 2 and mx.shape[1] < 32000:
+        return cv2.remap(t, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    # Pixel lists: fold into rows of 1024 (cv2 maps must be 2-D and not too wide).
+    flat_x, flat_y = mx.ravel(), my.ravel()
+    size = flat_x.size
+    rows = max(1, -(-size // 1024))
+    px = np.zeros(rows * 1024, np.float32)
+    py = np.zeros(rows * 1024, np.float32)
+    px[:size], py[:size] = flat_x, flat_y
+    out = cv2.remap(t, px.reshape(rows, 1024), py.reshape(rows, 1024), cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_WRAP)
+    return out.ravel()[:size].reshape(shape)
