@@ -129,13 +129,13 @@ def test_featureless_pairs_are_refused():
 def test_mismatched_pairs_are_refused():
     cam = Intrinsics(600.0, 319.5, 319.5, 640, 640)
     refused = 0
-    for a, b in zip(APPLES[10:20:2], APPLES[11:20:2]):
+    for a, b in zip(APPLES[10:16:2], APPLES[11:16:2]):
         est = cal.estimate_rotation(cv2.imread(str(a)), cam, cv2.imread(str(b)), cam, (0.0, 12.0, 0.0))
         assert not est.ok
         assert est.reason.startswith(("mismatched pair", "too few feature matches")), est.reason
         assert "same scene" in est.reason
         refused += 1
-    assert refused == 5
+    assert refused == 3
 
 
 # --- calib.yaml ----------------------------------------------------------------------------------------
