@@ -1,0 +1,89 @@
+"""mAP@0.5 of an exported detector (any device backend) on a YOLO-format split, torch-free.
+
+The device detector runs at validation thresholds (conf 0.001, IoU 0.6) on each image of the split and is
+scored with train.metrics (COCO-style 101-point AP, the numbers `applepheno val` prints), boxes in
+original-image px against the normalised labels scaled to each image.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from applepheno.errors import UserError
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+VAL_CONF, VAL_IOU = 0.001, 0.6
+
+
+def split_images(data_yaml: str | Path, split: str = "val") -> list[Path]:
+    """Image files of a split named in an Ultralytics data.yaml (a folder, a list file, or a list of either)."""
+    data_yaml = Path(data_yaml)
+    if not data_yaml.is_file():
+        raise UserError(f"{data_yaml}: dataset YAML not found")
+    cfg = yaml.safe_load(data_yaml.read_text()) or {}
+    if split not in cfg:
+        raise UserError(f"{data_yaml}: no '{split}' split")
+    root = Path(cfg.get("path") or data_yaml.parent)
+    if not root.is_absolute():
+        root = (data_yaml.parent / root).resolve()
+    entries = cfg[split] if isinstance(cfg[split], list) else [cfg[split]]
+    files: list[Path] = []
+    for e in entries:
+        p = root / e
+        if p.is_dir():
+            files += sorted(q for q in p.rglob("*") if q.suffix.lower() in IMAGE_SUFFIXES)
+        elif p.is_file():
+            files += [(root / line.strip()) for line in p.read_text().splitlines() if line.strip()]
+    return files
+
+
+def label_path(image: Path) -> Path:
+    parts = list(image.parts)
+    idx = len(parts) - 1 - parts[::-1].index("images") if "images" in parts else None
+    if idx is None:
+        return image.with_suffix(".txt")
+    parts[idx] = "labels"
+    return Path(*parts).with_suffix(".txt")
+
+
+def read_labels(path: Path, width: int, height: int) -> np.ndarray:
+    """(m, 5) cls x1 y1 x2 y2 in px from a YOLO label file (missing file = no objects)."""
+    if not path.is_file():
+        return np.zeros((0, 5))
+    rows = [line.split() for line in path.read_text().splitlines() if line.strip()]
+    if not rows:
+        return np.zeros((0, 5))
+    a = np.asarray(rows, dtype=np.float64)[:, :5]
+    xc, yc, w, h = a[:, 1] * width, a[:, 2] * height, a[:, 3] * width, a[:, 4] * height
+    return np.stack((a[:, 0], xc - w / 2, yc - h / 2, xc + w / 2, yc + h / 2), 1)
+
+
+def detector_map50(sidecar: str | Path, backend: str, data_yaml: str | Path, split: str = "val",
+                   threads: int = 2, limit: int | None = None) -> dict:
+    """mAP@0.5 (and per-class AP@0.5) of the exported detector on the split."""
+    import cv2
+
+    from applepheno.device.detect import load_detector
+    from applepheno.train.metrics import compute_metrics
+
+    images = split_images(data_yaml, split)[:limit]
+    if not images:
+        raise UserError(f"{data_yaml}: the '{split}' split has no images")
+    det = load_detector(sidecar, backend=backend, threads=threads, conf_thres=VAL_CONF, iou_thres=VAL_IOU)
+    stats = []
+    for img_path in images:
+        img = cv2.imread(str(img_path), cv2.IMREAD_COLOR)
+        if img is None:
+            raise UserError(f"{img_path}: cannot decode image")
+        dets = det(img)
+        d = np.asarray([[*x.box, x.score, x.cls] for x in dets], dtype=np.float64).reshape(-1, 6)
+        stats.append((d, read_labels(label_path(img_path), img.shape[1], img.shape[0])))
+    m = compute_metrics(stats, det.spec.names)
+    return {"map50": round(m.map50, 4), "map50_95": round(m.map, 4),
+            "ap50_per_class": {n: (None if not m.present[c] else round(float(m.ap[c, 0]), 4))
+                               for c, n in enumerate(m.names)},
+            "images": len(images), "split": split, "data": str(data_yaml), "backend": backend,
+            "sidecar": str(sidecar), "conf_thres": VAL_CONF, "iou_thres": VAL_IOU}

@@ -1,0 +1,212 @@
+"""bench/results/latest.json and latest.md: every figure with its machine, threads, model file and command."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from applepheno.bench.detection import PAPER_DETECT_MS
+from applepheno.bench.whole_tree import PAPER_TREE_S, STAGES
+
+
+def _f(v, nd: int = 1, unit: str = "") -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    return f"{v:.{nd}f}{unit}"
+
+
+def _table(head: list[str], rows: list[list[str]]) -> list[str]:
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return lines
+
+
+def _section_head(lines: list[str], title: str, sec: dict | None) -> bool:
+    lines += ["", f"## {title}", ""]
+    if not sec:
+        lines.append("not run")
+        return False
+    meta = sec.get("meta", {})
+    if meta:
+        lines.append(f"*command: `{meta.get('command', '?')}`, {meta.get('generated_utc', '?')}, "
+                     f"{meta.get('wall_s', 0):.0f} s; other processes used {meta.get('other_load_cores', 0):.2f} "
+                     f"cores meanwhile*")
+        if meta.get("note"):
+            lines += ["", f"> {meta['note']}"]
+        lines.append("")
+    if sec.get("not_run"):
+        lines.append(f"not run: {sec['not_run']}")
+        return False
+    return True
+
+
+def targets(results: dict) -> list[dict]:
+    """The issue's targets, each with the measured value and whether it was met (None = not measured)."""
+    out = []
+    det = (results.get("detect") or {}).get("rows", {})
+    floor = (results.get("floor") or {}).get("floor_ms", {})
+
+    def med(label: str, size: str) -> float | None:
+        row = det.get(f"{label}|{size}")
+        return row["net"]["median_ms"] if row and "net" in row else None
+
+    size = "640x480"
+    fp32 = [(r["label"], r["net"]["median_ms"]) for r in det.values()
+            if r.get("size") == size and "net" in r and "int8" not in r["label"]]
+    if fp32 and floor.get(size):
+        label, best = min(fp32, key=lambda x: x[1])
+        ratio = best / floor[size]
+        out.append({"target": "fp32 detection at 640x480 within 1.2x of the FLOP floor (best backend)",
+                    "value": f"{label}: {best:.1f} ms = {ratio:.2f}x floor {floor[size]:.1f} ms", "met": ratio <= 1.2})
+    i8 = med("onnxruntime int8", size)
+    acc = (results.get("int8") or {}).get("accuracy") or {}
+    if i8 is not None:
+        drop = acc.get("drop_points")
+        ok_acc = None if drop is None or acc.get("random_weights") else drop <= 1.0
+        met = False if i8 >= 30.0 else ok_acc  # None: fast enough, accuracy not (meaningfully) measured
+        acc_txt = ("mAP not measured" if drop is None else
+                   f"mAP@0.5 drop {drop:.2f} points" + (" (random weights: meaningless)"
+                                                        if acc.get("random_weights") else ""))
+        out.append({"target": "int8 detection under 30 ms with mAP@0.5 within 1 point",
+                    "value": f"{i8:.1f} ms; {acc_txt}", "met": met})
+    for sz in ("640x640", "640x480"):
+        ours, peer = med("ncnn (our files)", sz), med("ncnn (pnnx files)", sz)
+        if ours and peer:
+            out.append({"target": f"our NCNN files no slower than pnnx's in the same ncnn ({sz})",
+                        "value": f"{ours:.1f} vs {peer:.1f} ms = {ours / peer:.3f}x (issue 5 allows 1.05x)",
+                        "met": ours / peer <= 1.05})
+    trees = (results.get("tree") or {}).get("phones", {})
+    rm = trees.get("realme-gt-neo2")
+    if rm and "stages" in rm:
+        total, rss = rm["stages"]["total"]["median_ms"], rm["peak_rss_mib"]
+        out.append({"target": "whole 64 MP Realme tree under 1 s with peak memory under 1.5 GiB",
+                    "value": f"{total:.0f} ms, {rss:.0f} MiB", "met": total < 1000 and rss < 1536})
+    for phone, t in trees.items():
+        if "stages" in t:
+            total = t["stages"]["total"]["median_ms"]
+            out.append({"target": f"paper: a tree within {PAPER_TREE_S:.0f} s ({phone}, {t['main_mp']} MP)",
+                        "value": f"{total / 1000:.2f} s", "met": total < PAPER_TREE_S * 1000})
+    return out
+
+
+def markdown(results: dict) -> str:
+    m = results.get("machine", {})
+    model = results.get("model", {})
+    lines = ["# applepheno benchmarks", "",
+             f"Machine: **{m.get('cpu', '?')}**, {m.get('usable_cores', '?')} usable of {m.get('logical_cores', '?')} "
+             f"logical cores, flags {', '.join(m.get('cpu_flags', [])) or '-'}; kernel {m.get('kernel', '?')}; "
+             + ", ".join(f"{k} {v}" for k, v in (m.get("versions") or {}).items() if v),
+             f"Threads: **{results.get('threads', '?')}** for every detector, BLAS/OpenMP pools pinned by env. "
+             f"Command: `{results.get('command', '?')}` ({results.get('generated_utc', '?')}"
+             f"{', --quick: too few runs for final figures' if results.get('quick') else ''}).",
+             f"Model: {model.get('weights', '?')}"
+             + (" - **random weights**: timings are valid, accuracy figures are not" if model.get("random_weights")
+                else "") + "."]
+    if results.get("warnings"):
+        lines += [""] + [f"> {w}" for w in results["warnings"]]
+
+    tg = targets(results)
+    lines += ["", "## Targets", ""]
+    lines += _table(["target", "measured", "met"],
+                    [[t["target"], t["value"], {True: "yes", False: "**no**", None: "n/a"}[t["met"]]] for t in tg])
+
+    fl = results.get("floor")
+    if _section_head(lines, "FLOP floor", fl):
+        s = fl["sgemm"]
+        lines.append(f"sgemm: **{s['gflops']:.0f} GFLOP/s** on {s['threads']} threads ({s['method']}; "
+                     f"per size {s['gflops_per_size']}). Model FLOPs: {fl['convention']}.")
+        lines.append("")
+        lines += _table(["input HxW", "GMACs", "GFLOPs", "floor ms", "ONNX"],
+                        [[sz, _f(v["macs"] / 1e9, 3), _f(v["gflops"], 2), _f(fl["floor_ms"][sz], 1), v["file"]]
+                         for sz, v in fl["model_flops"].items()])
+
+    de = results.get("detect")
+    if _section_head(lines, "Detection per image", de):
+        lines.append(f"{de['threads']} threads; network alone (`Detector.run`) and whole call (letterbox + network + "
+                     f"decode + NMS); median/p90 over {de['rounds']} rounds x {de['runs_per_round']} runs after "
+                     f"{de['warmup']} warm-up runs per round, the second round in reverse order; image {de['image']}. "
+                     f"Ratios: median / paper's {PAPER_DETECT_MS:.0f} ms, median / FLOP floor. Input 640x480 is "
+                     "H x W (portrait, the photos' 3:4).")
+        lines.append("")
+        rows = []
+        for r in de["rows"].values():
+            if "net" not in r:
+                rows.append([r["label"], r["size"], f"failed: {r['error']}", "", "", "", "", "", "", r["model_file"]])
+                continue
+            rows.append([r["label"], r["size"], _f(r["net"]["median_ms"]), _f(r["net"]["p90_ms"]),
+                         _f(r["call"]["median_ms"]), _f(r["net_over_190"], 2), _f(r["net_over_floor"], 2),
+                         " / ".join(_f(x) for x in r["round_medians_ms"]), _f(r["peak_rss_mib"], 0),
+                         r["model_file"]])
+        lines += _table(["backend", "HxW", "net median ms", "net p90 ms", "call median ms", "x 190 ms", "x floor",
+                         "round medians ms", "peak RSS MiB", "model file"], rows)
+
+    i8 = results.get("int8")
+    if _section_head(lines, "int8 (onnxruntime static quantization)", i8):
+        q = i8.get("quantization", {})
+        lines.append(f"{q.get('format')}, activations {q.get('activations')}, weights {q.get('weights')}, "
+                     f"{q.get('calibration')} calibration on {i8.get('calibration_images')} images "
+                     f"({i8.get('calibration_source')}) through the detector's letterbox. Files: {i8.get('sidecars')}.")
+        acc = i8.get("accuracy")
+        lines.append("")
+        if not acc or acc.get("not_run"):
+            lines.append(f"mAP@0.5: not run ({(acc or {}).get('not_run', 'no validation split')}).")
+        else:
+            lines += _table(["model", "mAP@0.5", "mAP@0.5:0.95", "images", "split"],
+                            [["fp32 onnxruntime", _f(acc["fp32"]["map50"], 4), _f(acc["fp32"]["map50_95"], 4),
+                              acc["fp32"]["images"], acc["data"]],
+                             ["int8 onnxruntime", _f(acc["int8"]["map50"], 4), _f(acc["int8"]["map50_95"], 4),
+                              acc["int8"]["images"], acc["data"]]])
+            lines.append("")
+            lines.append(f"drop {acc['drop_points']:.2f} points; offered by the device runtime: "
+                         f"**{'yes' if acc['offered'] else 'no'}**"
+                         + (" (random weights: the comparison says nothing about a trained model)"
+                            if acc.get("random_weights") else ""))
+
+    dc = results.get("decode")
+    if _section_head(lines, "JPEG decode (cv2.imread, one thread)", dc):
+        lines.append(f"{dc['file']} ({dc['file_mib']} MiB)")
+        lines.append("")
+        lines += _table(["flag", "decoded WxH", "median ms", "p90 ms", "runs"],
+                        [[v["flag"], f"{v['decoded_wh'][0]}x{v['decoded_wh'][1]}", _f(v["median_ms"]),
+                          _f(v["p90_ms"]), v["runs"]] for v in dc["per_reduction"].values()])
+
+    tr = results.get("tree")
+    if _section_head(lines, "Whole tree (two JPEGs -> five phenotypes)", tr):
+        lines.append(f"device.pipeline.run_pair with default PipelineOptions, detector {tr['detector']}; median over "
+                     f"{tr['runs']} runs after {tr['warmup']} warm-up in a fresh process per phone; peak RSS of that "
+                     f"process (detector included). Paper: within {PAPER_TREE_S:.0f} s per tree.")
+        lines.append("")
+        rows = []
+        for phone, t in tr["phones"].items():
+            if "stages" not in t:
+                rows.append([phone, "-", f"failed: {t.get('error')}"] + [""] * (len(STAGES) + 1))
+                continue
+            rows.append([phone, f"{t['main_mp']} MP", f"{t['virtual']['size_px'][0]}x{t['virtual']['size_px'][1]}"]
+                        + [_f(t["stages"][s]["median_ms"], 0) for s in STAGES] + [_f(t["peak_rss_mib"], 0)])
+        lines += _table(["phone", "main", "virtual WxH"] + [f"{s} ms" for s in STAGES] + ["peak RSS MiB"], rows)
+
+    sm = results.get("sim")
+    if _section_head(lines, "Simulator speed", sm):
+        lines.append("```")
+        lines.append(json.dumps(sm.get("result"), indent=1)[:3000])
+        lines.append("```")
+
+    ac = results.get("accuracy")
+    if _section_head(lines, "Accuracy (paper Table 3 layout)", ac):
+        lines.append(f"from {ac['source']}")
+        lines += ["", "```", ac["table3"], "```"]
+    lines.append("")
+    return "\n".join(lines)
+
+
+def write_report(results: dict, out_dir: str | Path) -> tuple[Path, Path]:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results = {**results, "targets": targets(results)}
+    js, md = out_dir / "latest.json", out_dir / "latest.md"
+    for path, text in ((js, json.dumps(results, indent=1, default=str)), (md, markdown(results))):
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(text)
+        tmp.replace(path)
+    return js, md
