@@ -38,7 +38,12 @@ import numpy as np
 import yaml
 
 from applepheno.device import features
-from applepheno.device.camera2 import euler_deg_from_rotation, rotation_from_euler_deg
+from applepheno.device.camera2 import (
+    android_undistort_points,
+    euler_deg_from_rotation,
+    opencv_from_android_distortion,
+    rotation_from_euler_deg,
+)
 from applepheno.device.geometry import Intrinsics
 from applepheno.errors import UserError
 
@@ -87,6 +92,10 @@ class RotationEstimate:
     focal_px: float = 0.0  # pixel focal of the feature camera (unit of rms_px)
     disparity_px: tuple[float, float, float] = (math.nan, math.nan, math.nan)  # inliers' p10, p50, p90
     detector: str = ""
+    # Estimated radial distortion of the ultra-wide when none was given (Android order k1 k2 k3 p1 p2, upright,
+    # and its OpenCV equivalent k1 k2 p1 p2 k3 for warp_ultrawide); None when it was given or not estimated.
+    uw_distortion_android: tuple[float, ...] | None = None
+    uw_distortion_opencv: tuple[float, ...] | None = None
 
     @property
     def weak_angle_deg(self) -> float:
@@ -194,6 +203,9 @@ class Correspondences:
     n_keypoints: tuple[int, int]
     detector: str
     baseline_length_mm: float
+    # Normalised coordinates of the matches in the ultra-wide photo as taken (distortion not removed), when
+    # its distortion is unknown (None when it was given and removed by the resampling).
+    q_distorted: np.ndarray | None = None
 
     @property
     def focal_px(self) -> float:
@@ -201,6 +213,14 @@ class Correspondences:
 
     def __len__(self) -> int:
         return len(self.m)
+
+    def uw_rays(self, kappa: Sequence[float] | None = None) -> np.ndarray:
+        """v for a radial distortion kappa = (k1, k2) of the ultra-wide (Android model, distorted -> ideal)."""
+        if kappa is None or self.q_distorted is None or not np.any(kappa):
+            return self.v
+        q = android_undistort_points(self.q_distorted, (kappa[0], kappa[1], 0.0, 0.0, 0.0))
+        v = np.column_stack([q, np.ones(len(q))]) @ self.prior_R.T
+        return v / v[:, 2:3]
 
 
 def correspondences(main_img: np.ndarray, main_intr: Intrinsics, uw_img: np.ndarray, uw_intr: Intrinsics,
@@ -219,8 +239,13 @@ def correspondences(main_img: np.ndarray, main_intr: Intrinsics, uw_img: np.ndar
                                 np.ones(len(p))])
 
     b = np.asarray(baseline_mm, float)
-    return Correspondences(rays(mt.pts_a), rays(mt.pts_b), mt.pts_a, mt.pts_b, cam, prior, b / np.linalg.norm(b),
-                           (mt.n_keypoints_a, mt.n_keypoints_b), mt.detector, float(np.linalg.norm(b)))
+    v = rays(mt.pts_b)
+    q_d = None
+    if uw_distortion is None or not np.any(uw_distortion):
+        q = v @ prior  # undo the prior rotation: R_prior^T v
+        q_d = q[:, :2] / q[:, 2:3]
+    return Correspondences(rays(mt.pts_a), v, mt.pts_a, mt.pts_b, cam, prior, b / np.linalg.norm(b),
+                           (mt.n_keypoints_a, mt.n_keypoints_b), mt.detector, float(np.linalg.norm(b)), q_d)
 
 
 # --- epipolar residuals --------------------------------------------------------------------------------
@@ -307,32 +332,42 @@ def _ransac(m: np.ndarray, v: np.ndarray, b_hat: np.ndarray, focal_px: float, th
     return best_r
 
 
-def _lm(residual, rot0: np.ndarray, basis: np.ndarray, iters: int = 30) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Levenberg-Marquardt over rotations exp(basis @ a) @ rot0; returns R, residuals, Jacobian (px/rad)."""
-    rot, lam, h = rot0, 1e-3, 1e-6
-    r = residual(rot)
+def _lm(residual, rot0: np.ndarray, basis: np.ndarray, extra0: Sequence[float] = (), iters: int = 30,
+        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Levenberg-Marquardt over rotations exp(basis @ a) @ rot0 and extra parameters (offset, distortion).
+
+    residual(rot, extra) -> residual vector (px). Returns R, extra, residuals, Jacobian (px/rad, px/unit).
+    """
+    n_rot, h = basis.shape[1], 1e-6
+    rot, extra, lam = rot0, np.asarray(extra0, float).copy(), 1e-3
+
+    def jacobian(rot: np.ndarray, extra: np.ndarray) -> np.ndarray:
+        cols = [(residual(_exp(h * basis[:, j]) @ rot, extra) - residual(_exp(-h * basis[:, j]) @ rot, extra))
+                / (2 * h) for j in range(n_rot)]
+        for j in range(len(extra)):
+            e = np.zeros(len(extra))
+            e[j] = h
+            cols.append((residual(rot, extra + e) - residual(rot, extra - e)) / (2 * h))
+        return np.column_stack(cols)
+
+    r = residual(rot, extra)
     cost = float(r @ r)
-    jac = None
     for _ in range(iters):
-        cols = [(residual(_exp(h * basis[:, j]) @ rot) - residual(_exp(-h * basis[:, j]) @ rot)) / (2 * h)
-                for j in range(basis.shape[1])]
-        jac = np.column_stack(cols)
+        jac = jacobian(rot, extra)
         a, g = jac.T @ jac, jac.T @ r
         improved = False
         for _ in range(10):
             step = -np.linalg.solve(a + lam * np.diag(np.diag(a) + 1e-12), g)
-            cand = _exp(basis @ step) @ rot
-            rc = residual(cand)
+            cand_rot, cand_extra = _exp(basis @ step[:n_rot]) @ rot, extra + step[n_rot:]
+            rc = residual(cand_rot, cand_extra)
             cc = float(rc @ rc)
             if cc <= cost:
-                rot, r, cost, lam, improved = cand, rc, cc, max(lam / 3, 1e-9), True
+                rot, extra, r, cost, lam, improved = cand_rot, cand_extra, rc, cc, max(lam / 3, 1e-9), True
                 break
             lam *= 4
         if not improved or np.linalg.norm(step) < 1e-11:
             break
-    cols = [(residual(_exp(h * basis[:, j]) @ rot) - residual(_exp(-h * basis[:, j]) @ rot)) / (2 * h)
-            for j in range(basis.shape[1])]
-    return rot, r, np.column_stack(cols)
+    return rot, extra, r, jacobian(rot, extra)
 
 
 def _basis(baseline_mm: Sequence[float], fix_weak: bool) -> np.ndarray:
@@ -344,11 +379,15 @@ def _basis(baseline_mm: Sequence[float], fix_weak: bool) -> np.ndarray:
     return u[:, :2]
 
 
-def _sigma_deg(jac: np.ndarray, res: np.ndarray, basis: np.ndarray) -> np.ndarray:
-    dof = max(1, len(res) - basis.shape[1])
-    s2 = float(res @ res) / dof
-    cov = s2 * np.linalg.pinv(jac.T @ jac)
-    cov3 = basis @ cov @ basis.T
+def _covariance(jac: np.ndarray, res: np.ndarray) -> np.ndarray:
+    dof = max(1, len(res) - jac.shape[1])
+    return float(res @ res) / dof * np.linalg.pinv(jac.T @ jac)
+
+
+def _sigma_deg(cov: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    """1-sigma of the rotation about x, y, z from the rotation block of a parameter covariance."""
+    k = basis.shape[1]
+    cov3 = basis @ cov[:k, :k] @ basis.T
     return np.degrees(np.sqrt(np.maximum(np.diag(cov3), 0.0)))
 
 
@@ -362,39 +401,69 @@ def _refused(reason: str, weak: str, corr: Correspondences | None = None, n_inli
         focal_px=0.0 if corr is None else corr.focal_px, detector="" if corr is None else corr.detector)
 
 
-def epipolar_inliers(corr: Correspondences, rot: np.ndarray, opts: EstimateOptions) -> np.ndarray:
+def epipolar_inliers(corr: Correspondences, rot: np.ndarray, opts: EstimateOptions,
+                     kappa: Sequence[float] | None = None, threshold_px: float | None = None) -> np.ndarray:
     """Matches close to their epipolar lines whose parallax puts them in front of both cameras."""
     f = corr.focal_px
-    ok = np.abs(sampson_px(corr.m, corr.v, rot, corr.b_hat, f)) < opts.threshold_px
-    d = signed_disparity_px(corr.m, corr.v, rot, corr.b_hat, f)
+    v = corr.uw_rays(kappa)
+    thr = opts.threshold_px if threshold_px is None else threshold_px
+    ok = np.abs(sampson_px(corr.m, v, rot, corr.b_hat, f)) < thr
+    d = signed_disparity_px(corr.m, v, rot, corr.b_hat, f)
     d_min = -(2.0 + f * math.tan(math.radians(opts.behind_tolerance_deg)))
     d_max = f * corr.baseline_length_mm / opts.min_depth_mm - d_min
     return ok & (d > d_min) & (d < d_max)
 
 
-def _fit_epipolar(corr: Correspondences, opts: EstimateOptions, fix_weak: bool,
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """RANSAC + LM on one pair: residual rotation (applied to v), inlier mask, residuals, Jacobian."""
+@dataclass(frozen=True)
+class _Fit:
+    rot: np.ndarray  # residual rotation, applied to corr.v
+    kappa: np.ndarray  # estimated (k1, k2) of the ultra-wide, or empty
+    inliers: np.ndarray
+    res: np.ndarray
+    jac: np.ndarray
+    basis: np.ndarray
+
+
+def _fit_epipolar(corr: Correspondences, opts: EstimateOptions, fix_weak: bool, fit_distortion: bool) -> _Fit:
+    """RANSAC on the rotation alone, then LM on rotation (+ radial distortion) with inliers re-selected.
+
+    An unknown distortion moves points by several px near the corners, so the first inlier sets are taken
+    with a wider threshold that narrows as the model improves.
+    """
     basis = _basis(corr.b_hat, fix_weak)
     rng = np.random.default_rng(opts.seed)
     f = corr.focal_px
-    rot = _ransac(corr.m, corr.v, corr.b_hat, f, opts.threshold_px, opts.ransac_iters, rng, basis)
-    inl = epipolar_inliers(corr, rot, opts)
-    res, jac = np.zeros(0), np.zeros((0, basis.shape[1]))
-    for _ in range(3):
-        if inl.sum() < basis.shape[1] + 2:
+    schedule = [4.0, 2.0, 1.0, 1.0, 1.0] if fit_distortion else [1.0, 1.0, 1.0]
+    thr0 = opts.threshold_px * schedule[0]
+    rot = _ransac(corr.m, corr.v, corr.b_hat, f, thr0, opts.ransac_iters, rng, basis)
+    kappa = np.zeros(2 if fit_distortion else 0)
+    inl = epipolar_inliers(corr, rot, opts, kappa, thr0)
+    res, jac = np.zeros(0), np.zeros((0, basis.shape[1] + len(kappa)))
+    for k, mult in enumerate(schedule):
+        if inl.sum() < basis.shape[1] + len(kappa) + 2:
             break
-        mi, vi = corr.m[inl], corr.v[inl]
-        rot, res, jac = _lm(lambda r, mi=mi, vi=vi: sampson_px(mi, vi, r, corr.b_hat, f), rot, basis)
-        new = epipolar_inliers(corr, rot, opts)
-        if np.array_equal(new, inl):
+        def residual(r: np.ndarray, extra: np.ndarray, inl=inl) -> np.ndarray:
+            return sampson_px(corr.m[inl], corr.uw_rays(extra)[inl], r, corr.b_hat, f)
+
+        rot, kappa, res, jac = _lm(residual, rot, basis, kappa)
+        nxt = schedule[min(k + 1, len(schedule) - 1)]
+        new = epipolar_inliers(corr, rot, opts, kappa, opts.threshold_px * nxt)
+        if np.array_equal(new, inl) and mult == 1.0:
             break
         inl = new
-    return rot, inl, res, jac
+    return _Fit(rot, kappa, inl, res, jac, basis)
+
+
+def _distortion_fields(corr: Correspondences, kappa: np.ndarray) -> dict:
+    if len(kappa) == 0:
+        return {}
+    android = (float(kappa[0]), float(kappa[1]), 0.0, 0.0, 0.0)
+    return {"uw_distortion_android": android, "uw_distortion_opencv": opencv_from_android_distortion(android)[0]}
 
 
 def estimate_from_correspondences(corr: Correspondences, opts: EstimateOptions | None = None,
-                                  fix_weak: bool = False, weak_sigma_deg: float = math.nan) -> RotationEstimate:
+                                  fix_weak: bool = False, weak_sigma_deg: float = math.nan,
+                                  fit_distortion: bool = False) -> RotationEstimate:
     opts = opts or EstimateOptions()
     weak = weak_axis_name(corr.b_hat)
     prior = corr.prior_R
@@ -406,24 +475,26 @@ def estimate_from_correspondences(corr: Correspondences, opts: EstimateOptions |
         return _refused(f"too few feature matches: {len(corr)} pass the ratio and mutual tests "
                         f"(need {opts.min_matches}): too little distinctive texture, or not the same scene",
                         weak, corr, prior=prior)
-    rot_d, inl, res, jac = _fit_epipolar(corr, opts, fix_weak)
-    basis = _basis(corr.b_hat, fix_weak)
-    n_in = int(inl.sum())
-    rot = rot_d @ prior
+    fit_distortion = fit_distortion and corr.q_distorted is not None
+    fit = _fit_epipolar(corr, opts, fix_weak, fit_distortion)
+    n_in = int(fit.inliers.sum())
+    rot = fit.rot @ prior
     frac = n_in / len(corr)
     f = corr.focal_px
-    if n_in < opts.min_inliers or len(res) != n_in:
+    if n_in < opts.min_inliers or len(fit.res) != n_in:
         return _refused(f"mismatched pair: only {n_in} of {len(corr)} feature matches fit one relative rotation "
                         f"(need {opts.min_inliers}): not the same scene?", weak, corr, n_in, prior)
-    sig = _sigma_deg(jac, res, basis)
+    sig = _sigma_deg(_covariance(fit.jac, fit.res), fit.basis)
     if fix_weak:
         sig[AXES.index(weak)] = weak_sigma_deg
-    disp = signed_disparity_px(corr.m[inl], corr.v[inl], rot_d, corr.b_hat, f)
+    v = corr.uw_rays(fit.kappa)
+    disp = signed_disparity_px(corr.m[fit.inliers], v[fit.inliers], fit.rot, corr.b_hat, f)
     est = RotationEstimate(
-        rot, euler_deg_from_rotation(rot), tuple(float(s) for s in sig), n_in, float(np.sqrt(np.mean(res ** 2))),
-        True, None, weak, fix_weak, len(corr), corr.n_keypoints, f,
-        tuple(float(v) for v in np.percentile(disp, [10, 50, 90])), corr.detector)
-    turn = rotation_angle_deg(rot_d)
+        rot, euler_deg_from_rotation(rot), tuple(float(s) for s in sig), n_in,
+        float(np.sqrt(np.mean(fit.res ** 2))), True, None, weak, fix_weak, len(corr), corr.n_keypoints, f,
+        tuple(float(d) for d in np.percentile(disp, [10, 50, 90])), corr.detector,
+        **_distortion_fields(corr, fit.kappa))
+    turn = rotation_angle_deg(fit.rot)
     strong = [s for a, s in zip(AXES, sig) if a != weak]
     if frac < opts.min_inlier_fraction:
         return replace(est, ok=False, reason=f"mismatched pair: only {100 * frac:.0f}% of {len(corr)} feature "
@@ -440,18 +511,20 @@ def estimate_from_correspondences(corr: Correspondences, opts: EstimateOptions |
 def estimate_rotation(main_img: np.ndarray, main_intr: Intrinsics, uw_img: np.ndarray, uw_intr: Intrinsics,
                       baseline_mm: Sequence[float], prior_R: np.ndarray | None = None, *,
                       main_distortion: Sequence[float] | None = None, uw_distortion: Sequence[float] | None = None,
-                      fix_weak: bool = False, weak_sigma_deg: float = math.nan,
+                      fix_weak: bool = False, weak_sigma_deg: float = math.nan, fit_distortion: bool = False,
                       opts: EstimateOptions | None = None) -> RotationEstimate:
     """Relative rotation R_main_from_uw of a pair from feature matches, the baseline and intrinsics known.
 
     Images are BGR or grey at any resolution, with the intrinsics of exactly those images; distortion in
-    OpenCV's order (k1 k2 p1 p2 k3). With fix_weak the weak angle stays at the prior's value. A pair that
-    cannot give an estimate comes back with ok=False and a reason (never an exception).
+    OpenCV's order (k1 k2 p1 p2 k3). With fix_weak the weak angle stays at the prior's value. With
+    fit_distortion (and no uw_distortion given) the ultra-wide's radial distortion k1, k2 is estimated too:
+    it moves points across the epipolar lines in a pattern (odd in the across coordinate) no rotation makes.
+    A pair that cannot give an estimate comes back with ok=False and a reason (never an exception).
     """
     opts = opts or EstimateOptions()
     corr = correspondences(main_img, main_intr, uw_img, uw_intr, baseline_mm, prior_R, main_distortion,
                            uw_distortion, opts)
-    return estimate_from_correspondences(corr, opts, fix_weak, weak_sigma_deg)
+    return estimate_from_correspondences(corr, opts, fix_weak, weak_sigma_deg, fit_distortion)
 
 
 # --- per-unit calibration ------------------------------------------------------------------------------
@@ -490,6 +563,10 @@ class Calibration:
     captures: tuple[dict, ...] = ()
     date: str = ""
     source: str = ""  # the file it was loaded from, or "calibrate" when just computed
+    # The ultra-wide's radial distortion when it was estimated (no capture carried one): Android order
+    # k1 k2 k3 p1 p2 (upright) and OpenCV k1 k2 p1 p2 k3 for warp_ultrawide's `distortion`.
+    uw_distortion_android: tuple[float, ...] | None = None
+    uw_distortion_opencv: tuple[float, ...] | None = None
 
     def disparity_offset_at(self, focal_px: float) -> float:
         return self.disparity_offset_px * focal_px / self.focal_px
@@ -515,6 +592,10 @@ class Calibration:
             "baseline_mm": [float(v) for v in self.baseline_mm],
             "n_captures": self.n_captures,
             "rms_px": round(float(self.rms_px), 5),
+            "ultrawide_distortion": None if self.uw_distortion_android is None else {
+                "android_upright": [round(float(v), 8) for v in self.uw_distortion_android],
+                "opencv": [round(float(v), 8) for v in self.uw_distortion_opencv],
+            },
             "captures": list(self.captures),
         }
 
@@ -541,32 +622,29 @@ def capture_from_pair(path: str | Path, phone: str | None = None, baseline_mm: f
     return cap, pair.phone
 
 
-def _capture_fit(cap: CalibrationCapture, prior: np.ndarray, opts: EstimateOptions,
-                 far_spread_px: float) -> tuple[Correspondences, RotationEstimate, np.ndarray, bool]:
+def _capture_fit(cap: CalibrationCapture, prior: np.ndarray, opts: EstimateOptions, far_spread_px: float,
+                 fit_distortion: bool) -> tuple[Correspondences, RotationEstimate, bool]:
     corr = correspondences(cap.main_img, cap.main_intr, cap.uw_img, cap.uw_intr, cap.baseline_mm, prior,
                            cap.main_distortion, cap.uw_distortion, opts)
-    est = estimate_from_correspondences(corr, opts)
-    if not est.ok:
-        return corr, est, np.zeros(len(corr), bool), False
-    rot_d = est.R_main_from_uw @ prior.T
-    inl = epipolar_inliers(corr, rot_d, opts)
+    est = estimate_from_correspondences(corr, opts, fit_distortion=fit_distortion)
     far = cap.far
-    if far is None:
+    if far is None and est.ok:
         # Far: the inliers' parallax spread (p10..p90) is below far_spread_px ultra-wide pixels.
         p10, _, p90 = est.disparity_px
         far = (p90 - p10) * cap.uw_intr.focal_px / corr.focal_px < far_spread_px
-    return corr, est, inl, bool(far)
+    return corr, est, bool(far)
 
 
 def calibrate(captures: Sequence[CalibrationCapture], phone: str = "", prior_R: np.ndarray | None = None,
               opts: EstimateOptions | None = None, estimate_offset: bool = True, far_spread_px: float = 0.5,
-              far_distance_mm: float = math.inf) -> Calibration:
+              far_distance_mm: float = math.inf, fit_distortion: bool | None = None) -> Calibration:
     """All three angles (and a constant disparity offset) from one or more captures of one phone.
 
     Near (orchard) captures constrain the two well-observed angles through the epipolar constraint. A far
     capture (every point beyond ~50 m, detected from the parallax unless `far` is set) constrains all of it:
     its ultra-wide points, rotated, must land on the main points up to one constant shift along the baseline
     (the offset; plus f*B/far_distance_mm when the scene's distance is known). All captures share one fit.
+    fit_distortion (default: when no capture carries a distortion) adds the ultra-wide's radial k1, k2.
     Raises UserError when no capture gives an estimate.
     """
     if not captures:
@@ -575,154 +653,144 @@ def calibrate(captures: Sequence[CalibrationCapture], phone: str = "", prior_R: 
     prior = np.eye(3) if prior_R is None else np.asarray(prior_R, float)
     baseline = tuple(float(v) for v in captures[0].baseline_mm)
     weak = weak_axis_name(baseline)
+    if fit_distortion is None:
+        fit_distortion = all(c.uw_distortion is None or not any(c.uw_distortion) for c in captures)
     fits, notes = [], []
     for cap in captures:
-        corr, est, inl, far = _capture_fit(cap, prior, opts, far_spread_px)
+        corr, est, far = _capture_fit(cap, prior, opts, far_spread_px, fit_distortion)
         if not est.ok:
             notes.append({"name": cap.name, "used": False, "reason": est.reason})
             continue
-        fits.append((cap, corr, est, inl, far))
+        fits.append((cap, corr, est, far))
     if not fits:
         raise UserError("calibrate: no capture gave a rotation estimate (" +
                         "; ".join(f"{n['name']}: {n['reason']}" for n in notes) + ")")
-    any_far = any(f[4] for f in fits)
+    fit_distortion = fit_distortion and all(f[1].q_distorted is not None for f in fits)
+    any_far = any(f[3] for f in fits)
     fit_offset = estimate_offset and any_far
+    n_off = int(fit_offset)
     ref_focal = float(fits[0][0].uw_intr.focal_px)
 
-    def residuals(rot: np.ndarray, offset_rad: float, masks: list[np.ndarray]) -> np.ndarray:
-        # Radians times the reference focal: captures at different working focals weigh alike.
-        out = []
-        for (cap, corr, _, _, far), inl in zip(fits, masks):
-            mi, vi = corr.m[inl], corr.v[inl]
-            if far:
-                known = corr.focal_px * np.linalg.norm(cap.baseline_mm) / far_distance_mm
-                t = transfer_residual_px(mi, vi, rot, corr.b_hat, corr.focal_px, offset_rad * corr.focal_px + known)
-                out.append(t.ravel() * ref_focal / corr.focal_px)
-            else:
-                out.append(sampson_px(mi, vi, rot, corr.b_hat, corr.focal_px) * ref_focal / corr.focal_px)
-        return np.concatenate(out)
+    def split(extra: np.ndarray) -> tuple[float, np.ndarray | None]:
+        return (float(extra[0]) if fit_offset else 0.0), (extra[n_off:n_off + 2] if fit_distortion else None)
 
-    def inlier_masks(rot: np.ndarray, offset_rad: float) -> list[np.ndarray]:
-        masks = []
-        for cap, corr, _, _, far in fits:
+    def per_capture(rot: np.ndarray, extra: np.ndarray, masks: list[np.ndarray] | None):
+        """Residuals (px at the reference focal, so captures at different focals weigh alike) per capture."""
+        offset_rad, kappa = split(extra)
+        for k, (cap, corr, _, far) in enumerate(fits):
+            sel = slice(None) if masks is None else masks[k]
+            v = corr.uw_rays(kappa)[sel]
+            m = corr.m[sel]
+            scale = ref_focal / corr.focal_px
             if far:
                 known = corr.focal_px * np.linalg.norm(cap.baseline_mm) / far_distance_mm
-                t = transfer_residual_px(corr.m, corr.v, rot, corr.b_hat, corr.focal_px,
-                                         offset_rad * corr.focal_px + known)
-                masks.append(np.hypot(t[:, 0], t[:, 1]) < opts.threshold_px)
+                t = transfer_residual_px(m, v, rot, corr.b_hat, corr.focal_px, offset_rad * corr.focal_px + known)
+                yield far, t * scale
             else:
-                masks.append(epipolar_inliers(corr, rot, opts))
-        return masks
+                yield far, sampson_px(m, v, rot, corr.b_hat, corr.focal_px) * scale
+
+    def inlier_masks(rot: np.ndarray, extra: np.ndarray, mult: float) -> list[np.ndarray]:
+        out = []
+        _, kappa = split(extra)
+        for (_, corr, _, far), (_, r) in zip(fits, per_capture(rot, extra, None)):
+            if far:
+                out.append(np.hypot(r[:, 0], r[:, 1]) < opts.threshold_px * mult)
+            else:
+                out.append(epipolar_inliers(corr, rot, opts, kappa, opts.threshold_px * mult))
+        return out
 
     # Start from the best-constrained single capture (a far one when there is one).
-    start = min(fits, key=lambda f: (not f[4], f[2].sigma_deg[AXES.index(weak)]))
+    start = min(fits, key=lambda f: (not f[3], f[2].sigma_deg[AXES.index(weak)]))
     rot = start[2].R_main_from_uw @ prior.T
-    offset = 0.0
+    kappa0 = start[2].uw_distortion_android[:2] if fit_distortion and start[2].uw_distortion_android else (0, 0)
+    extra = np.array(([0.0] if fit_offset else []) + (list(kappa0) if fit_distortion else []), float)
     if any_far:
-        # With a far scene the weak angle and the offset are seen directly; begin with the offset at zero and
-        # the angle from the along-baseline shift of the far points (the epipolar fit cannot see it).
-        rot = _align_far_shift(fits, rot)
-    masks = inlier_masks(rot, offset)
-    n_par = 3 + int(fit_offset)
-    res, jac = np.zeros(0), np.zeros((0, n_par))
-    for _ in range(4):
-        rot, offset, res, jac = _lm_joint(residuals, rot, offset, masks, fit_offset)
-        new = inlier_masks(rot, offset)
-        if all(np.array_equal(a, b) for a, b in zip(new, masks)):
+        # The epipolar fit of a far capture cannot see the weak angle; start it from the far points' median
+        # shift along the baseline (the offset starts at zero).
+        rot = _align_far_shift(fits, rot, split(extra)[1])
+    schedule = [3.0, 1.5, 1.0, 1.0, 1.0]
+    masks = inlier_masks(rot, extra, schedule[0])
+    res, jac = np.zeros(0), np.zeros((0, 3 + len(extra)))
+    basis = np.eye(3)
+    for k, _mult in enumerate(schedule):
+        def residual(r: np.ndarray, e: np.ndarray, masks=masks) -> np.ndarray:
+            return np.concatenate([x.ravel() for _, x in per_capture(r, e, masks)])
+
+        rot, extra, res, jac = _lm(residual, rot, basis, extra)
+        new = inlier_masks(rot, extra, schedule[min(k + 1, len(schedule) - 1)])
+        if k >= 2 and all(np.array_equal(a, b) for a, b in zip(new, masks)):
             break
         masks = new
-    dof = max(1, len(res) - n_par)
-    cov = float(res @ res) / dof * np.linalg.pinv(jac.T @ jac)
-    sig = np.degrees(np.sqrt(np.maximum(np.diag(cov)[:3], 0.0)))
+    cov = _covariance(jac, res)
+    sig = _sigma_deg(cov, basis)
     total = rot @ prior
+    offset_rad, kappa = split(extra)
     cap_notes = []
-    for (cap, corr, est, _, far), inl in zip(fits, masks):
+    for (cap, corr, est, far), inl in zip(fits, masks):
         cap_notes.append({"name": cap.name, "used": True, "far": far, "n_inliers": int(inl.sum()),
                           "n_matches": len(corr), "single_capture_angles_deg": [round(a, 5) for a in est.angles_deg]})
-    offset_px = offset * ref_focal
-    off_sig = float(math.sqrt(max(cov[3, 3], 0.0)) * ref_focal) if fit_offset else math.nan
+    dist = _distortion_fields(fits[0][1], kappa) if kappa is not None else {}
     return Calibration(
         phone=phone, rotation_main_from_uw=total, angles_deg=euler_deg_from_rotation(total),
-        sigma_deg=tuple(float(s) for s in sig), weak_axis=weak, disparity_offset_px=float(offset_px),
-        disparity_offset_sigma_px=off_sig, offset_estimated=fit_offset, focal_px=ref_focal, baseline_mm=baseline,
-        n_captures=len(fits), rms_px=float(np.sqrt(np.mean(res ** 2))) if len(res) else math.nan,
-        captures=tuple(cap_notes + notes), date=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        source="calibrate")
+        sigma_deg=tuple(float(s) for s in sig), weak_axis=weak, disparity_offset_px=float(offset_rad * ref_focal),
+        disparity_offset_sigma_px=float(math.sqrt(max(cov[3, 3], 0.0)) * ref_focal) if fit_offset else math.nan,
+        offset_estimated=fit_offset, focal_px=ref_focal, baseline_mm=baseline, n_captures=len(fits),
+        rms_px=float(np.sqrt(np.mean(res ** 2))) if len(res) else math.nan, captures=tuple(cap_notes + notes),
+        date=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), source="calibrate",
+        uw_distortion_android=dist.get("uw_distortion_android"), uw_distortion_opencv=dist.get("uw_distortion_opencv"))
 
 
-def _align_far_shift(fits: list, rot: np.ndarray) -> np.ndarray:
+def _align_far_shift(fits: list, rot: np.ndarray, kappa: np.ndarray | None) -> np.ndarray:
     """Turn about the weak axis so the far captures' median along-baseline shift vanishes."""
     shifts, weights = [], []
-    for _cap, corr, _, inl, far in fits:
-        if not far or inl.sum() == 0:
+    for _cap, corr, _est, far in fits:
+        if not far:
             continue
-        t = transfer_residual_px(corr.m[inl], corr.v[inl], rot, corr.b_hat, corr.focal_px, 0.0)
+        v = corr.uw_rays(kappa)
+        t = transfer_residual_px(corr.m, v, rot, corr.b_hat, corr.focal_px, 0.0)
         bi = corr.b_hat[:2] / np.linalg.norm(corr.b_hat[:2])
-        shifts.append(float(np.median(t @ bi)) / corr.focal_px)
-        weights.append(inl.sum())
+        across = np.abs(sampson_px(corr.m, v, rot, corr.b_hat, corr.focal_px)) < 2 * EstimateOptions.threshold_px
+        if across.sum() < 10:
+            continue
+        shifts.append(float(np.median((t @ bi)[across])) / corr.focal_px)
+        weights.append(across.sum())
     if not shifts:
         return rot
     shift = float(np.average(shifts, weights=weights))
-    w = weak_axis_vector(fits[0][1].b_hat)
-    # A small turn a about w moves image points by about a * (w x z) in normalised units; solve along b.
-    b2 = fits[0][1].b_hat
-    dirn = np.cross(w, [0.0, 0.0, 1.0])
-    gain = float(np.dot(dirn[:2], b2[:2] / np.linalg.norm(b2[:2])))
+    b_hat = fits[0][1].b_hat
+    w = weak_axis_vector(b_hat)
+    # Turning the ultra-wide ray by a about w moves its image by about a * (w x z) (normalised units), and the
+    # main point is the ultra-wide point + shift along the baseline: a = shift / gain.
+    gain = float(np.dot(np.cross(w, [0.0, 0.0, 1.0])[:2], b_hat[:2] / np.linalg.norm(b_hat[:2])))
     if abs(gain) < 1e-6:
         return rot
-    # The main point is the uw point + shift; turning the uw ray by a moves it by a * dirn, so a = shift / gain.
     return _exp(w * shift / gain) @ rot
-
-
-def _lm_joint(residuals, rot0: np.ndarray, off0: float, masks: list[np.ndarray], fit_offset: bool,
-              iters: int = 30) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
-    h = 1e-6
-    rot, off, lam = rot0, off0, 1e-3
-
-    def jacobian(rot: np.ndarray, off: float) -> np.ndarray:
-        cols = [(residuals(_exp(h * e) @ rot, off, masks) - residuals(_exp(-h * e) @ rot, off, masks)) / (2 * h)
-                for e in np.eye(3)]
-        if fit_offset:
-            cols.append((residuals(rot, off + h, masks) - residuals(rot, off - h, masks)) / (2 * h))
-        return np.column_stack(cols)
-
-    r = residuals(rot, off, masks)
-    cost = float(r @ r)
-    for _ in range(iters):
-        jac = jacobian(rot, off)
-        a, g = jac.T @ jac, jac.T @ r
-        improved = False
-        for _ in range(10):
-            step = -np.linalg.solve(a + lam * np.diag(np.diag(a) + 1e-12), g)
-            cand_rot, cand_off = _exp(step[:3]) @ rot, off + (step[3] if fit_offset else 0.0)
-            rc = residuals(cand_rot, cand_off, masks)
-            cc = float(rc @ rc)
-            if cc <= cost:
-                rot, off, r, cost, lam, improved = cand_rot, cand_off, rc, cc, max(lam / 3, 1e-9), True
-                break
-            lam *= 4
-        if not improved or np.linalg.norm(step) < 1e-11:
-            break
-    return rot, off, r, jacobian(rot, off)
 
 
 def refine_per_pair(main_img: np.ndarray, main_intr: Intrinsics, uw_img: np.ndarray, uw_intr: Intrinsics,
                     baseline_mm: Sequence[float], calib: Calibration | None, prior_R: np.ndarray | None = None, *,
                     uw_distortion: Sequence[float] | None = None, main_distortion: Sequence[float] | None = None,
-                    opts: EstimateOptions | None = None) -> RotationEstimate:
+                    fit_distortion: bool | None = None, opts: EstimateOptions | None = None) -> RotationEstimate:
     """Per-pair self-calibration on top of what is known.
 
     With a calibration (or, without one, a prior such as capture.json's rotation) the weak angle is kept
     from it and only the two well-observed angles are refined; with neither, all three are estimated from
-    this pair alone (the weak one poorly, see the module docstring).
+    this pair alone (the weak one poorly, see the module docstring). `uw_distortion` (OpenCV order) is the
+    ultra-wide's known distortion; without it the calibration's is used, and without that it is estimated
+    (fit_distortion default) and returned in the estimate: warp with est.uw_distortion_opencv then.
     """
     if calib is not None:
         prior, weak_sig = calib.rotation_main_from_uw, calib.sigma_deg[AXES.index(calib.weak_axis)]
+        if uw_distortion is None:
+            uw_distortion = calib.uw_distortion_opencv
     else:
         prior, weak_sig = prior_R, math.nan
+    if fit_distortion is None:
+        fit_distortion = uw_distortion is None or not any(uw_distortion)
     return estimate_rotation(main_img, main_intr, uw_img, uw_intr, baseline_mm, prior,
                              main_distortion=main_distortion, uw_distortion=uw_distortion,
-                             fix_weak=prior is not None, weak_sigma_deg=weak_sig, opts=opts)
+                             fix_weak=prior is not None, weak_sigma_deg=weak_sig, fit_distortion=fit_distortion,
+                             opts=opts)
 
 
 # --- calib.yaml ----------------------------------------------------------------------------------------
@@ -788,7 +856,20 @@ def load_calibration(path: str | Path) -> Calibration:
         offset_estimated=bool(raw.get("disparity_offset_estimated", False)), focal_px=num(raw, "focal_px"),
         baseline_mm=tuple(float(v) for v in base), n_captures=int(raw.get("n_captures", 0) or 0),
         rms_px=num(raw, "rms_px", optional=True), captures=tuple(raw.get("captures") or ()),
-        date=str(raw.get("date", "")), source=str(path))
+        date=str(raw.get("date", "")), source=str(path), **_distortion_from_yaml(raw, path))
+
+
+def _distortion_from_yaml(raw: dict, path: Path) -> dict:
+    node = raw.get("ultrawide_distortion")
+    if node is None:
+        return {}
+    out = {}
+    for key, field_name in (("android_upright", "uw_distortion_android"), ("opencv", "uw_distortion_opencv")):
+        vals = node.get(key) if isinstance(node, dict) else None
+        if not (isinstance(vals, list) and len(vals) == 5 and all(isinstance(v, (int, float)) for v in vals)):
+            raise UserError(f"{path}: field 'ultrawide_distortion.{key}' must be a list of 5 numbers")
+        out[field_name] = tuple(float(v) for v in vals)
+    return out
 
 
 # --- posture -------------------------------------------------------------------------------------------

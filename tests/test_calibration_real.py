@@ -91,8 +91,9 @@ def chessboard_rig():
 def test_chessboard_rig_rotation_from_features(chessboard_rig):
     r_chess, baseline_mm, captures = chessboard_rig
     assert abs(baseline_mm[0]) > 80  # the rig's ~84 mm horizontal baseline
-    # The rig is one unit: all pairs in one calibration (near scenes: the chessboard and a room).
-    calib = cal.calibrate(captures, phone="opencv-rig")
+    # The rig is one unit: all pairs in one calibration (near scenes: the chessboard and a room). The photos
+    # are undistorted already, so no distortion is estimated.
+    calib = cal.calibrate(captures, phone="opencv-rig", fit_distortion=False)
     assert calib.weak_axis == "y" and not calib.offset_estimated
     assert calib.n_captures >= 11
     disagreement = cal.rotation_angle_deg(calib.rotation_main_from_uw.T @ r_chess)
@@ -100,7 +101,8 @@ def test_chessboard_rig_rotation_from_features(chessboard_rig):
     # Per pair, the weak angle kept from the calibration and the two others refined on the pair alone.
     per_pair = []
     for cap in captures:
-        est = cal.refine_per_pair(cap.main_img, cap.main_intr, cap.uw_img, cap.uw_intr, baseline_mm, calib)
+        est = cal.refine_per_pair(cap.main_img, cap.main_intr, cap.uw_img, cap.uw_intr, baseline_mm, calib,
+                                  fit_distortion=False)
         if est.ok:
             per_pair.append(cal.rotation_angle_deg(est.R_main_from_uw.T @ r_chess))
     assert len(per_pair) >= 11
