@@ -1,0 +1,128 @@
+"""Per-pair self-calibration accuracy on simulator pairs (issue 7, must-show (c)).
+
+No metadata and no calibration: every pair's rotation (all three angles) and the ultra-wide's radial
+distortion come from its own feature matches. The simulator's truth.json records the misalignment it
+rendered (camera.rotation_main_from_uw), so each angle's error is known. The weak angle's error is also
+turned into the depth error it causes: a turn a about the weak axis shifts points along the baseline by
+about f*a, against a tree's disparity f*B/Z, so depth is off by a*Z/B (first order).
+
+    .venv/bin/python -m applepheno.bench.calibration_accuracy --pairs DIR          # existing sim pairs
+    .venv/bin/python -m applepheno.bench.calibration_accuracy --trees 24 --scale 0.25 --misalign-deg 0.5
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from applepheno.device import calibration as cal
+from applepheno.device.pair import find_pairs, load_images, read_pair
+from applepheno.device.virtual_focal import choose_jpeg_reduction
+
+
+def per_axis_error_deg(r_est: np.ndarray, r_true: np.ndarray) -> np.ndarray:
+    w, _ = cv2.Rodrigues(np.asarray(r_est) @ np.asarray(r_true).T)
+    return np.degrees(w.ravel())
+
+
+def evaluate_pair(folder: Path, opts: cal.EstimateOptions) -> dict:
+    truth = json.loads((folder / "truth.json").read_text())
+    r_true = np.array(truth["camera"]["rotation_main_from_uw"])
+    pair = read_pair(folder)
+    mi, ui = pair.main.intrinsics, pair.ultrawide.intrinsics
+    cam = cal.feature_camera(mi, ui, opts.max_side_px, opts.upsample)
+    reduce = choose_jpeg_reduction(mi.width_px, mi.width_px * cam.focal_px / mi.focal_px)
+    main_img, uw_img, main_dec, uw_dec = load_images(pair, main_reduce=reduce)
+    t0 = time.perf_counter()
+    est = cal.refine_per_pair(main_img, main_dec, uw_img, uw_dec, pair.baseline_mm, None, opts=opts)
+    seconds = time.perf_counter() - t0
+    out = {"pair": str(folder), "ok": est.ok, "reason": est.reason, "seconds": round(seconds, 2),
+           "n_inliers": est.n_inliers, "rms_px": est.rms_px, "focal_px": est.focal_px,
+           "misalign_deg": truth["camera"]["misalign_deg"], "distance_mm": truth["tree"]["distance_mm"]}
+    if est.ok:
+        err = per_axis_error_deg(est.R_main_from_uw, r_true)
+        weak = cal.AXES.index(est.weak_axis)
+        out["error_deg"] = [float(e) for e in err]
+        out["sigma_deg"] = list(est.sigma_deg)
+        out["weak_axis"] = est.weak_axis
+        # Depth error from the weak angle alone (first order): a * Z / B.
+        out["depth_error_pct_from_weak"] = float(100 * math.radians(err[weak]) * out["distance_mm"]
+                                                 / pair.baseline_length_mm)
+        k_true = truth.get("knobs", {}).get("drawn", {}).get("uw_distortion_android_upright")
+        if est.uw_distortion_android and k_true:
+            out["k1_estimated"], out["k1_true"] = est.uw_distortion_android[0], k_true[0]
+    return out
+
+
+def summarise(rows: list[dict]) -> str:
+    ok = [r for r in rows if r["ok"]]
+    lines = [f"pairs: {len(rows)}, estimated: {len(ok)}, refused: {len(rows) - len(ok)}"]
+    for r in rows:
+        if not r["ok"]:
+            lines.append(f"  refused {r['pair']}: {r['reason']}")
+    if not ok:
+        return "\n".join(lines)
+    err = np.abs(np.array([r["error_deg"] for r in ok]))
+    sig = np.array([r["sigma_deg"] for r in ok])
+    weak = ok[0]["weak_axis"]
+    lines.append("| angle | median abs error (deg) | p90 abs error (deg) | max (deg) | median reported sigma (deg) |")
+    lines.append("|---|---|---|---|---|")
+    for i, a in enumerate(cal.AXES):
+        tag = f"{a} ({cal.AXIS_NAMES[a]}{', weak' if a == weak else ''})"
+        lines.append(f"| {tag} | {np.median(err[:, i]):.4f} | {np.percentile(err[:, i], 90):.4f} | "
+                     f"{err[:, i].max():.4f} | {np.median(sig[:, i]):.4f} |")
+    strong = [i for i, a in enumerate(cal.AXES) if a != weak]
+    within = all(np.median(err[:, i]) < 0.02 for i in strong)
+    dep = np.abs([r["depth_error_pct_from_weak"] for r in ok])
+    lines.append(f"well-observed angles within 0.02 degree (median): {'yes' if within else 'NO'}")
+    lines.append(f"depth error implied by the weak-angle error alone: median {np.median(dep):.1f} %, "
+                 f"p90 {np.percentile(dep, 90):.1f} %")
+    k = [(r["k1_estimated"], r["k1_true"]) for r in ok if "k1_estimated" in r]
+    if k:
+        dk = np.abs([a - b for a, b in k])
+        lines.append(f"ultra-wide k1: median abs error {np.median(dk):.4f} (true k1 median "
+                     f"{np.median([b for _, b in k]):.4f})")
+    lines.append(f"time per pair: median {np.median([r['seconds'] for r in ok]):.2f} s "
+                 f"(feature focal {np.median([r['focal_px'] for r in ok]):.0f} px)")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pairs", type=Path, help="folder of simulator pairs (tree_*/ with truth.json)")
+    ap.add_argument("--trees", type=int, default=24)
+    ap.add_argument("--scale", type=float, default=0.25)
+    ap.add_argument("--misalign-deg", type=float, default=0.5)
+    ap.add_argument("--seed", type=int, default=11)
+    ap.add_argument("--phone", default="xiaomi-10")
+    ap.add_argument("--json", type=Path, help="write the per-pair rows here")
+    args = ap.parse_args(argv)
+    folder = args.pairs
+    if folder is None:
+        folder = Path(tempfile.mkdtemp(prefix="calib-bench-"))
+        subprocess.run([sys.executable, "-m", "applepheno", "sim", "pairs", "--phone", args.phone, "--trees",
+                        str(args.trees), "--seed", str(args.seed), "--out", str(folder), "--scale", str(args.scale),
+                        "--misalign-deg", str(args.misalign_deg), "--no-capture-json"], check=True)
+    pairs = find_pairs(folder)
+    if not pairs:
+        print(f"{folder}: no pairs", file=sys.stderr)
+        return 2
+    opts = cal.EstimateOptions()
+    rows = [evaluate_pair(p, opts) for p in pairs]
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
+    print(summarise(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
