@@ -104,9 +104,9 @@ def disparity_range_px(focal_px: float, baseline_mm: float | Sequence[float], de
 
 
 # ---------------------------------------------------------------------------------------------------------
-# Canonical frame: the search runs along +x of "canonical" crops. A vertical baseline is handled by
-# transposing the crops, and a baseline pointing to -x or -y by the sign `sigma`: in canonical coordinates
-# the target lies at x_main - sigma * d.
+# Canonical frame: the search runs along canonical +x. A vertical baseline swaps x and y (for coordinates
+# and NCC maps; the pixel crops themselves are never transposed), and a baseline pointing to -x or -y is
+# the sign `sigma`: in canonical coordinates the target lies at x_main - sigma * d.
 
 
 @dataclass(frozen=True)
@@ -117,6 +117,10 @@ class _Frame:
     def box(self, box: Box) -> Box:
         x1, y1, x2, y2 = box
         return (y1, x1, y2, x2) if self.transpose else box
+
+    def rect(self, x0: int, y0: int, x1: int, y1: int) -> tuple[int, int, int, int]:
+        """A canonical rectangle in image axes (and back: the swap is its own inverse)."""
+        return (y0, x0, y1, x1) if self.transpose else (x0, y0, x1, y1)
 
     def size(self, img: np.ndarray) -> tuple[int, int]:
         h, w = img.shape[:2]
@@ -140,30 +144,27 @@ def _frame(baseline_dir: Sequence[float]) -> _Frame:
     raise ValueError(f"baseline_dir {tuple(baseline_dir)} is not along an image axis; rotate the pair so it is")
 
 
-def _crop(img: np.ndarray, fr: _Frame, x0: int, y0: int, x1: int, y1: int, s: float) -> np.ndarray:
-    """Canonical rectangle [x0, x1) x [y0, y1) of img as float32 gray, resized by s.
+def _crop(img: np.ndarray, x0: int, y0: int, x1: int, y1: int, s: float) -> np.ndarray:
+    """Rectangle [x0, x1) x [y0, y1) of img (image axes) as float32 grey, resized by s.
 
     Pixel u of the result sits at input x0 + (u + 0.5) / s - c with c a constant of s alone, so template
     and strip made at one s agree and c cancels in every displacement. Strong reductions first take every
     q-th pixel (still averaging >= 4 x 4 samples per output pixel), so a whole-tree box costs no more
-    than a fruit.
+    than a fruit. Colour is reduced before the grey conversion (both are linear).
     """
     q = max(1, int(1.0 / (4.0 * s))) if s < 0.25 else 1
-    sl = (slice(x0, x1, q), slice(y0, y1, q)) if fr.transpose else (slice(y0, y1, q), slice(x0, x1, q))
-    a = img[sl]
-    if a.ndim == 3:
-        code = cv2.COLOR_BGR2GRAY if a.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
-        a = cv2.cvtColor(np.ascontiguousarray(a), code)
-    a = a.astype(np.float32)
-    if fr.transpose:
-        a = np.ascontiguousarray(a.T)
+    a = img[y0:y1:q, x0:x1:q]
+    if q > 1:
+        a = np.ascontiguousarray(a)  # OpenCV takes row-strided views, not pixel-strided ones
     f = s * q
     if f != 1.0:
         a = cv2.resize(a, None, fx=f, fy=f, interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)
-    return a
+    if a.ndim == 3:
+        a = cv2.cvtColor(a, cv2.COLOR_BGR2GRAY if a.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
+    return a.astype(np.float32)
 
 
-def _template(img: np.ndarray, fr: _Frame, rect: tuple[int, int, int, int], s: float,
+def _template(img: np.ndarray, rect: tuple[int, int, int, int], s: float,
               blur_px: float) -> tuple[np.ndarray, float, float]:
     """The template at scale s, blurred by blur_px (level px), and its origin in input px (maybe fractional).
 
@@ -172,11 +173,11 @@ def _template(img: np.ndarray, fr: _Frame, rect: tuple[int, int, int, int], s: f
     """
     x0, y0, x1, y1 = rect
     if blur_px <= 0:
-        return _crop(img, fr, x0, y0, x1, y1, s), float(x0), float(y0)
-    W, H = fr.size(img)
+        return _crop(img, x0, y0, x1, y1, s), float(x0), float(y0)
+    H, W = img.shape[:2]
     m = math.ceil((3.0 * blur_px + 1.0) / s)
     ex0, ey0, ex1, ey1 = max(0, x0 - m), max(0, y0 - m), min(W, x1 + m), min(H, y1 + m)
-    a = cv2.GaussianBlur(_crop(img, fr, ex0, ey0, ex1, ey1, s), (0, 0), blur_px)
+    a = cv2.GaussianBlur(_crop(img, ex0, ey0, ex1, ey1, s), (0, 0), blur_px)
     u0, v0 = round((x0 - ex0) * s), round((y0 - ey0) * s)
     n, k = max(1, round((x1 - x0) * s)), max(1, round((y1 - y0) * s))
     return a[v0:v0 + k, u0:u0 + n], ex0 + u0 / s, ey0 + v0 / s
@@ -233,7 +234,7 @@ def _ncc_map(strip: np.ndarray, tmpl: np.ndarray) -> np.ndarray | None:
     if strip.shape[0] < tmpl.shape[0] or strip.shape[1] < tmpl.shape[1]:
         return None
     r = cv2.matchTemplate(strip, tmpl, cv2.TM_CCOEFF_NORMED)
-    return np.nan_to_num(r, nan=-1.0, posinf=-1.0, neginf=-1.0)
+    return cv2.patchNaNs(r, -1.0) if not np.isfinite(r).all() else r
 
 
 def _level_scales(tw: int, th: int, scale: float, opt: MatchOptions) -> tuple[float, float]:
@@ -298,17 +299,22 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
         """Template and strip at scale s and their NCC map, or None when the strip misses the image."""
         smooth = opt.smooth_sigma_px * s / s_f
         tblur = math.hypot(smooth, template_blur * s)
-        tmpl, ox, oy = _template(main_img, fr, (tx0, ty0, tx1, ty1), s, tblur)
+        # Crops stay in image axes (no transposed copies); only the small NCC map is turned canonical.
+        tmpl, ox, oy = _template(main_img, fr.rect(tx0, ty0, tx1, ty1), s, tblur)
+        if fr.transpose:
+            ox, oy = oy, ox
         pad = (2.0 + 3.0 * smooth) / s  # the parabola's neighbours and the blur's reach
         x0, y0, x1, y1 = _strip_bounds(tx0, ty0, tw, th, fr, d_lo, d_hi, e_lo, e_hi, pad, size_t)
         if x1 <= x0 or y1 <= y0:
             return tmpl, None
-        strip = _crop(target_img, fr, x0, y0, x1, y1, s)
+        strip = _crop(target_img, *fr.rect(x0, y0, x1, y1), s)
         if smooth > 0:
             strip = cv2.GaussianBlur(strip, (0, 0), smooth)
         ncc = _ncc_map(strip, tmpl)
         if ncc is None:
             return tmpl, None
+        if fr.transpose:
+            ncc = ncc.T
         # Map column j -> displacement dx = x0 - ox + j / s (target - main), disparity -sigma * dx.
         d = -fr.sigma * (x0 - ox + np.arange(ncc.shape[1]) / s)
         e = y0 - oy + np.arange(ncc.shape[0]) / s
@@ -336,7 +342,8 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
     best_c = float(profile[j])
     second = _second_peak(profile, j, opt.min_prominence, min_sep=2)
     plateau_px = (_plateau(profile, j, opt.flat_drop) - 1) / s_c
-    jc, ic = int(cols_idx[j]), int(rows_idx[int(np.argmax(sub[:, j]))])
+    ir = int(np.argmax(sub[:, j]))
+    jc, ic = int(cols_idx[j]), int(rows_idx[ir])
     d_c, e_c = float(d_cols[jc]), float(e_rows[ic])
     at_edge = (j == 0 and min_disp_px > 0) or j == len(profile) - 1
     if len(profile) > 2 and at_edge:
@@ -347,7 +354,12 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
         ncc, d_cols, e_rows, s, strip = lv
         tmpl, i0, j0 = tmpl_c, ic, jc
     else:
-        r = 1.5 / s_c + 1.0 / s_f
+        # Start from the coarse parabola's vertex; +-1 coarse px around it is ample.
+        off_d, _ = _peak_1d(profile, j)
+        off_e, _ = _peak_1d(sub[:, j], ir)
+        d_c += off_d / s_c  # the profile runs in increasing disparity, one coarse px per sample
+        e_c += off_e / s_c
+        r = 1.0 / s_c + 1.0 / s_f
         tmpl, lv = level(s_f, d_c - r, d_c + r, max(-band_px, e_c - r), min(band_px, e_c + r))
         if lv is None:
             return fail("out of range", d_c, best_c, second, cross=e_c, s=s_c)
@@ -361,7 +373,10 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
     dj, sharp = _peak_1d(ncc[i0], j0)
     di, _ = _peak_1d(ncc[:, j0], i0)
     if opt.subpixel == "iterative" and sharp > 0:
-        dj, di, score = _refine_iterative(strip, tmpl, int(j0), int(i0), dj, di, opt.subpixel_iters)
+        if fr.transpose:  # strip and template are in image axes: along is their y
+            di, dj, score = _refine_iterative(strip, tmpl, int(i0), int(j0), di, dj, opt.subpixel_iters)
+        else:
+            dj, di, score = _refine_iterative(strip, tmpl, int(j0), int(i0), dj, di, opt.subpixel_iters)
     d = float(d_cols[0] - fr.sigma * (j0 + dj) / s)
     e = float(e_rows[0] + (i0 + di) / s)
     sharp_1 = 0.5 * sharp  # NCC drop one working px from the vertex, of the fitted parabola
@@ -412,8 +427,9 @@ def _refine_iterative(strip: np.ndarray, tmpl: np.ndarray, j0: int, i0: int, dj:
     strip = cv2.copyMakeBorder(strip, p, p, p, p, cv2.BORDER_REPLICATE)
     j0, i0 = j0 + p, i0 + p
     th, tw = tmpl.shape
-    tz = (tmpl - tmpl.mean()).ravel()
+    tz = tmpl - tmpl.mean()
     tz /= max(float(np.linalg.norm(tz)), 1e-12)
+    root_n = math.sqrt(th * tw)
     sh, sw = strip.shape
 
     def ncc(x: float, y: float) -> float:
@@ -422,11 +438,11 @@ def _refine_iterative(strip: np.ndarray, tmpl: np.ndarray, j0: int, i0: int, dj:
             return -1.0
         sub = strip[iy - 1:iy + th + 2, ix - 1:ix + tw + 2]
         kx, ky = _keys_weights(j0 + x - ix), _keys_weights(i0 + y - iy)
-        win = cv2.sepFilter2D(sub, cv2.CV_32F, kx, ky, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)
-        w = win[:th, :tw].ravel()
-        sw_ = float(w.sum())
-        den = float(np.dot(w, w)) - sw_ * sw_ / w.size
-        return float(np.dot(tz, w)) / math.sqrt(den) if den > 1e-9 else -1.0
+        win = cv2.sepFilter2D(sub, cv2.CV_32F, kx, ky, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)[:th, :tw]
+        # tz has zero mean and unit norm, so sum(tz * w) / |w - mean(w)| is the NCC.
+        num = float(np.einsum("ij,ij->", win, tz))
+        std = float(cv2.meanStdDev(win)[1][0, 0])
+        return num / (std * root_n) if std > 1e-6 else -1.0
 
     h = 0.5
     c = ncc(dj, di)
