@@ -149,10 +149,15 @@ def _crop(img: np.ndarray, x0: int, y0: int, x1: int, y1: int, s: float) -> np.n
 
     Pixel u of the result sits at input x0 + (u + 0.5) / s - c with c a constant of s alone, so template
     and strip made at one s agree and c cancels in every displacement. Strong reductions first take every
-    q-th pixel (still averaging >= 4 x 4 samples per output pixel), so a whole-tree box costs no more
-    than a fruit. Colour is reduced before the grey conversion (both are linear).
+    q-th pixel and average 4 x 4 (from 1/16 on, 2 x 2) of those per output pixel, so a whole-tree box costs
+    little more than a fruit. Colour is reduced before the grey conversion (both are linear).
     """
-    q = max(1, int(1.0 / (4.0 * s))) if s < 0.25 else 1
+    if s <= 1.0 / 16.0:
+        q = int(1.0 / (2.0 * s) + 1e-9)  # 2 x 2 samples: far apart in memory, each one a cache miss
+    elif s < 0.25:
+        q = int(1.0 / (4.0 * s) + 1e-9)
+    else:
+        q = 1
     a = img[y0:y1:q, x0:x1:q]
     if q > 1:
         a = np.ascontiguousarray(a)  # OpenCV takes row-strided views, not pixel-strided ones
@@ -186,10 +191,10 @@ def _template(img: np.ndarray, rect: tuple[int, int, int, int], s: float,
 def _parabola(m1: float, c0: float, p1: float) -> tuple[float, float]:
     """Vertex offset (samples, clipped to +-1) and curvature of the parabola through three samples."""
     curv = m1 - 2.0 * c0 + p1
-    if curv >= 0 or not np.isfinite(curv):
+    if not curv < 0:  # also catches NaN
         return 0.0, 0.0
     off = 0.5 * (m1 - p1) / curv
-    return float(np.clip(off, -1.0, 1.0)), float(-curv)
+    return min(1.0, max(-1.0, off)), -curv
 
 
 def _second_peak(profile: np.ndarray, j: int, min_prominence: float, min_sep: int) -> float:
@@ -238,13 +243,20 @@ def _ncc_map(strip: np.ndarray, tmpl: np.ndarray) -> np.ndarray | None:
 
 
 def _level_scales(tw: int, th: int, scale: float, opt: MatchOptions) -> tuple[float, float]:
-    """(search scale, refinement scale): both scale / k with integer k so area averaging stays exact."""
+    """(search scale, refinement scale), each scale / k with integer k.
+
+    A k of 8 or more is rounded up to a multiple of 4, so _crop's subsampling (k / 4 or k / 2) and area
+    averaging (4 x 4 or 2 x 2) both stay on whole pixels, which is also OpenCV's fast path.
+    """
+    def nice(k: int) -> int:
+        return k if k < 8 else 4 * math.ceil(k / 4)
+
     area = tw * th * scale * scale
-    k_f = max(1, math.ceil(math.sqrt(area / opt.fine_area_px)))
+    k_f = nice(max(1, math.ceil(math.sqrt(area / opt.fine_area_px))))
     k_c = max(1, math.ceil(math.sqrt(area / opt.coarse_area_px)))
     # Keep the search template at least ~8 px on its shorter side, else its NCC is mostly noise.
     short = min(tw, th) * scale
-    k_c = max(k_f, min(k_c, max(1, int(short // 8))))
+    k_c = nice(max(k_f, min(k_c, max(1, int(short // 8)))))
     return scale / k_c, scale / k_f
 
 
@@ -449,8 +461,8 @@ def _refine_iterative(strip: np.ndarray, tmpl: np.ndarray, j0: int, i0: int, dj:
     for _ in range(iters):
         ddj, _ = _parabola(ncc(dj - h, di), c, ncc(dj + h, di))
         ddi, _ = _parabola(ncc(dj, di - h), c, ncc(dj, di + h))
-        dj = float(np.clip(dj + ddj * h, -1.5, 1.5))
-        di = float(np.clip(di + ddi * h, -1.5, 1.5))
+        dj = min(1.5, max(-1.5, dj + ddj * h))
+        di = min(1.5, max(-1.5, di + ddi * h))
         c = ncc(dj, di)
         h *= 0.5
     return dj, di, c
