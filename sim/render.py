@@ -25,7 +25,7 @@ from applepheno.sim.scene import ROW_SPACING_MM, Fruit, Leaves, Scene, Tube, per
 
 NEAR_MM = 100.0
 FAR_MM = 1e9
-STRIP_ROWS = 512
+STRIP_ROWS = 128
 SUBPIX = 4  # cv2 fixed-point shift: polygon vertices at 1/16 px
 LOD_PX = 3.0  # tubes thinner than this are drawn as flat quads
 
@@ -77,54 +77,97 @@ def _ray_grid(cam: ViewCamera, x0: int, x1: int, y0: int, y1: int, dtype=np.floa
     return xs[None, :], ys[:, None]
 
 
+def background_step(cam: ViewCamera) -> int:
+    """Sampling step of the background pass: sky, hedge and the ground's coarse layers are smooth, so big
+    photos compute them on a coarser grid (geometry exact at each sample) and interpolate; the ground's
+    fine texture is then added at full resolution."""
+    return 4 if cam.width_px > 5000 else 2 if cam.width_px > 2000 else 1
+
+
+def _coarse_camera(cam: ViewCamera, step: int) -> ViewCamera:
+    return ViewCamera(cam.name, cam.focal_px / step, (cam.cx_px + 0.5) / step - 0.5, (cam.cy_px + 0.5) / step - 0.5,
+                      -(-cam.width_px // step), -(-cam.height_px // step), cam.r_cam_from_world, cam.center_mm,
+                      cam.moved)
+
+
+def _upsample(img: np.ndarray, step: int, width: int, rows: tuple[int, int], interp=cv2.INTER_LINEAR) -> np.ndarray:
+    """Rows y0..y1 of the full-resolution image from a coarse one (pixel-centre aligned)."""
+    y0, y1 = rows
+    m = np.array([[1.0 / step, 0.0, 0.5 / step - 0.5], [0.0, 1.0 / step, (y0 + 0.5) / step - 0.5]])
+    return cv2.warpAffine(img, m, (width, y1 - y0), flags=interp | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REPLICATE)
+
+
 def render_background(scene: Scene, cam: ViewCamera, frame: Frame) -> None:
-    """Sky with clouds, the far hedge (rows beyond the back row) and the textured ground, in strips."""
+    """Sky with clouds, the far hedge (rows beyond the back row) and the textured ground."""
+    step = background_step(cam)
+    if step == 1:
+        _background_pass(scene, cam, frame.rgb, frame.depth, None, fine=True)
+        return
+    cc = _coarse_camera(cam, step)
+    rgb_c = np.empty((cc.height_px, cc.width_px, 3), np.uint8)
+    depth_c = np.empty((cc.height_px, cc.width_px), np.float32)
+    geo_c = np.zeros((cc.height_px, cc.width_px, 3), np.float32)  # ground x, ground z, ground weight
+    _background_pass(scene, cc, rgb_c, depth_c, geo_c, fine=False)
+    w = cam.width_px
+    for y0 in range(0, cam.height_px, STRIP_ROWS):
+        y1 = min(cam.height_px, y0 + STRIP_ROWS)
+        frame.rgb[y0:y1] = _upsample(rgb_c, step, w, (y0, y1))
+        frame.depth[y0:y1] = _upsample(depth_c, step, w, (y0, y1), cv2.INTER_NEAREST)
+        c0, c1 = max(0, y0 // step - 1), min(cc.height_px, (y1 - 1) // step + 2)
+        if not geo_c[c0:c1, :, 2].any():
+            continue
+        geo = _upsample(geo_c, step, w, (y0, y1))
+        gx, gz, wgt = geo[..., 0], geo[..., 1], geo[..., 2]
+        gain = _ground_fine(gx, gz, frame.depth[y0:y1] / cam.focal_px, wgt)
+        frame.rgb[y0:y1] = cv2.multiply(frame.rgb[y0:y1], cv2.merge([gain, gain, gain]), dtype=cv2.CV_8U)
+
+
+def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_depth: np.ndarray,
+                     out_geo: np.ndarray | None, fine: bool) -> None:
     lt = scene.light
     rt = cam.r_cam_from_world.T.astype(np.float32)  # world from cam
     cx, cy, cz = (float(v) for v in cam.center_mm)
     gy = scene.ground_y_mm
     w = cam.width_px
-    light = cam_light(scene, cam)
     ground_light = float(lambert(np.array(0.0), np.array(-1.0), np.array(0.0), CamLight(
         lt.sun_dir, np.array([0.0, -1.0, 0.0]), lt.sun, lt.ambient, lt.tint, lt.sunny)))
-    del light
     shadow_map, shadow_geo = _shadow_map(scene)
+    tint = np.asarray(lt.tint, np.float32) * 255.0
     for y0 in range(0, cam.height_px, STRIP_ROWS):
         y1 = min(cam.height_px, y0 + STRIP_ROWS)
         xs, ys = _ray_grid(cam, 0, w, y0, y1)
-        dx = rt[0, 0] * xs + rt[0, 1] * ys + rt[0, 2]
-        dy = rt[1, 0] * xs + rt[1, 1] * ys + rt[1, 2]
-        dz = rt[2, 0] * xs + rt[2, 1] * ys + rt[2, 2]
+        dx = rt[0, 0] * xs + (rt[0, 1] * ys + rt[0, 2])
+        dy = rt[1, 0] * xs + (rt[1, 1] * ys + rt[1, 2])
+        dz = rt[2, 0] * xs + (rt[2, 1] * ys + rt[2, 2])
         rgb = np.empty((y1 - y0, w, 3), np.float32)
         depth = np.full((y1 - y0, w), FAR_MM, np.float32)
 
         # Sky: gradient by elevation, clouds on a plane 1 km up (rays only: the sky is at infinity).
-        norm = np.sqrt(dx * dx + dy * dy + dz * dz)
-        elev = np.clip(-dy / norm, 0.0, 1.0)
+        elev = np.clip(-dy / np.sqrt(dx * dx + dy * dy + dz * dz), 0.0, 1.0)
         g = np.clip(elev * 1.8, 0.0, 1.0) ** 0.7
         for k in range(3):
             rgb[..., k] = lt.sky_horizon[k] + (lt.sky_top[k] - lt.sky_horizon[k]) * g
-        if lt.cloud_cover > 0:
-            inv = 1.0 / np.maximum(-dy, 0.02)
-            c = tx.sample("clouds", dx * inv * 1e6, dz * inv * 1e6, texel_mm=2.5e5)
+        if lt.cloud_cover > 0 and (dy < 0).any():
+            inv = 1e6 / np.maximum(-dy, 0.02)
+            c = tx.sample("clouds", dx * inv, dz * inv, texel_mm=2.5e5)
             dens = np.clip((c + 1.6 * lt.cloud_cover - 1.0) * 0.8, 0.0, 1.0) * (dy < 0)
-            white = 0.93 if lt.sunny else 0.8
-            shade = white - 0.12 * np.clip(c, 0, 2)
+            shade = (0.93 if lt.sunny else 0.8) - 0.12 * np.clip(c, 0, 2)
             for k in range(3):
                 rgb[..., k] += (shade - rgb[..., k]) * dens
 
         # Far hedge: a foliage wall on the plane Z = hedge_z, textured in its (x, height) coordinates.
-        th = np.where(dz > 1e-6, (scene.hedge_z_mm - cz) / np.maximum(dz, 1e-6), FAR_MM).astype(np.float32)
+        th = (scene.hedge_z_mm - cz) / np.maximum(dz, 1e-6)
         hx = cx + th * dx
         hh = gy - (cy + th * dy)  # height above ground
         # Its top: one bump per far tree crown plus irregular foliage.
         wave = scene.hedge_top_mm * (0.82 + 0.18 * np.abs(np.cos(hx * (math.pi / 1700.0)))) \
             + 150.0 * tx.sample("hills", hx, np.zeros_like(hx), texel_mm=8.0)
-        hedge = (th < FAR_MM) & (hh >= 0) & (hh < wave)
+        hedge = (dz > 1e-6) & (hh >= 0) & (hh < wave)
 
         # Ground plane Y = gy, textured in ground coordinates (x along the row, z across).
-        tg = np.where(dy > 1e-6, (gy - cy) / np.maximum(dy, 1e-6), FAR_MM).astype(np.float32)
-        ground = (tg < FAR_MM) & ~(hedge & (th < tg))
+        tg = (gy - cy) / np.maximum(dy, 1e-6)
+        ground = (dy > 1e-6) & ~(hedge & (th < tg))
         hedge &= ~ground
 
         if hedge.any():
@@ -135,21 +178,41 @@ def render_background(scene: Scene, cam: ViewCamera, frame: Frame) -> None:
             base = np.array([0.17, 0.29, 0.10], np.float32)
             haze = np.array(lt.sky_horizon, np.float32)
             for k in range(3):
-                rgb[..., k] = np.where(hedge, 0.85 * base[k] * v + 0.15 * haze[k], rgb[..., k])
-            depth = np.where(hedge, th, depth)
+                np.copyto(rgb[..., k], 0.85 * base[k] * v + 0.15 * haze[k], where=hedge)
+            np.copyto(depth, th, where=hedge)
 
         if ground.any():
             gx = cx + tg * dx
             gz = cz + tg * dz
-            col = _ground_color(scene, gx, gz, tg / cam.focal_px, shadow_map, shadow_geo) * ground_light
+            footprint = tg / cam.focal_px
+            col = _ground_color(scene, gx, gz, footprint, shadow_map, shadow_geo)
+            if fine:
+                col *= _ground_fine(gx, gz, footprint)[..., None]
+            col *= ground_light
             for k in range(3):
-                rgb[..., k] = np.where(ground, col[..., k], rgb[..., k])
-            depth = np.where(ground, tg, depth)
+                np.copyto(rgb[..., k], col[..., k], where=ground)
+            np.copyto(depth, tg, where=ground)
+            if out_geo is not None:
+                out_geo[y0:y1, :, 0] = gx
+                out_geo[y0:y1, :, 1] = gz
+                out_geo[y0:y1, :, 2] = ground
 
-        for k in range(3):
-            rgb[..., k] *= lt.tint[k]
-        frame.rgb[y0:y1] = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
-        frame.depth[y0:y1] = depth
+        rgb *= tint
+        np.clip(rgb + 0.5, 0, 255, out=rgb)
+        out_rgb[y0:y1] = rgb.astype(np.uint8)
+        out_depth[y0:y1] = depth
+
+
+def _ground_fine(gx: np.ndarray, gz: np.ndarray, footprint_mm: np.ndarray,
+                 weight: np.ndarray | None = None) -> np.ndarray:
+    """Fine ground texture (grass blades, soil grain, pebbles) as a brightness gain; it fades where a pixel
+    covers several texels, so far ground does not sparkle. `weight` (0..1) scales it (ground pixels)."""
+    n = tx.sample(("grass_blades", "soil", "speckle"), gx, gz, texel_mm=1.2)
+    fade = np.minimum(np.float32(3.6) / np.maximum(footprint_mm, np.float32(1e-3)), np.float32(1.0))
+    if weight is not None:
+        fade *= weight
+    detail = 0.2 * n[..., 0] + 0.08 * n[..., 1] + 0.45 * np.clip(n[..., 2] - 1.8, 0.0, 1.0)
+    return 1.0 + fade * detail
 
 
 def _shadow_map(scene: Scene) -> tuple[np.ndarray, tuple[float, float, float]]:
@@ -187,18 +250,14 @@ def _ground_color(scene: Scene, gx: np.ndarray, gz: np.ndarray, footprint_mm: np
     across = np.abs(rel - ROW_SPACING_MM * np.round(rel / ROW_SPACING_MM))
     edge = tx.sample("grass", gx, gz, texel_mm=30.0)
     soil_w = np.clip((scene.soil_half_width_mm + 120.0 * edge - across) / 120.0, 0.0, 1.0)
-    # Fine texture fades where a pixel covers more than a few texels (no sparkle at the horizon).
-    fade = np.clip(3.0 / np.maximum(footprint_mm, 1e-3), 0.0, 1.0)
-    blades = tx.sample("grass_blades", gx, gz, texel_mm=1.2) * fade
     patch = tx.sample("grass", gx, gz, texel_mm=6.0)
-    soil_n = tx.sample("soil", gx, gz, texel_mm=2.0) * np.clip(2.0 / np.maximum(footprint_mm, 1e-3), 0, 1)
-    pebbles = np.clip(tx.sample("speckle", gx, gz, texel_mm=2.5) - 1.8, 0.0, 1.0) * fade
+    soil_n = tx.sample("soil", gx, gz, texel_mm=9.0)
     x0, z0, cell = geo
     sh = cv2.remap(shadow_map, ((gx - x0) / cell).astype(np.float32), ((gz - z0) / cell).astype(np.float32),
                    cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
     yellow = np.clip(0.5 + 0.35 * patch, 0.0, 1.0)
-    grass_v = (0.8 + 0.16 * patch + 0.22 * blades)
-    soil_v = (0.85 + 0.2 * soil_n + 0.5 * pebbles)
+    grass_v = 0.8 + 0.16 * patch
+    soil_v = 0.85 + 0.15 * soil_n
     out = np.empty(gx.shape + (3,), np.float32)
     grass_a, grass_b = (0.20, 0.36, 0.10), (0.40, 0.42, 0.16)
     soil = (0.42, 0.33, 0.24)
@@ -245,34 +304,43 @@ def draw_tube_chunk(scene: Scene, cam: ViewCamera, frame: Frame, tube: Tube, s_l
         _draw_tube_quad(cam, frame, tube, s_lo, s_hi, light)
         return
     x0, y0, x1, y1 = box
-    xs, ys = _ray_grid(cam, x0, x1, y0, y1, np.float64)
-    a0 = cam.to_cam(tube.p0)
+    xs, ys = _ray_grid(cam, x0, x1, y0, y1, np.float32)
+    # Work about the chunk's middle so every float32 quantity stays well conditioned.
+    s_mid = 0.5 * (s_lo + s_hi)
+    a0 = cam.to_cam(tube.point(s_mid))
     e = cam.dir_to_cam(tube.axis)
     ea = float(e @ a0)
-    aa = float(a0 @ a0)
-    de = e[0] * xs + e[1] * ys + e[2]
-    da = a0[0] * xs + a0[1] * ys + a0[2]
-    dd = xs * xs + ys * ys + 1.0
-    # |perpendicular offset from the axis|^2 along the ray p = t d is A t^2 - 2 B t + Cc.
-    A = dd - de * de
-    B = da - de * ea
-    Cc = aa - ea * ea
-    t_c = B / A
-    s_c = t_c * de - ea
-    dist2 = Cc - B * t_c
-    r = tube.radius_mm(s_c)
-    hit = (dist2 <= r * r) & (s_c >= s_lo) & (s_c < s_hi)
+    m = np.cross(e, a0)
+    de = e[0] * xs + (e[1] * ys + e[2])
+    dm = m[0] * xs + (m[1] * ys + m[2])
+    da = a0[0] * xs + (a0[1] * ys + a0[2])
+    # Ray p = t d against the axis line: distance |d . (e x a0)| / |d x e| (no cancellation), and the
+    # axial coordinate of the closest approach.
+    A = xs * xs + (ys * ys + 1.0) - de * de
+    dist2 = dm * dm / A
+    t_c = (da - de * ea) / A
+    s_loc = t_c * de - ea
+    if len(tube.s_knots) == 2:
+        slope = (tube.r_knots[1] - tube.r_knots[0]) / (tube.s_knots[1] - tube.s_knots[0])
+        r = (tube.r_knots[0] + slope * (s_mid - tube.s_knots[0])) + slope * s_loc
+    else:
+        r = tube.radius_mm(s_loc + s_mid).astype(np.float32)
+    half = 0.5 * (s_hi - s_lo)
+    hit = (dist2 <= r * r) & (s_loc >= -half) & (s_loc < half)
     if not hit.any():
         return
     iy, ix = np.nonzero(hit)
-    A, B, rh = A[iy, ix], B[iy, ix], r[iy, ix]
-    disc = np.maximum(B * B - A * (Cc - rh * rh), 0.0)
-    t = (B - np.sqrt(disc)) / A
+    A_h = A[iy, ix].astype(np.float64)
+    rh = r[iy, ix].astype(np.float64)
+    t = t_c[iy, ix] - np.sqrt(np.maximum(rh * rh - dist2[iy, ix], 0.0) / A_h)
     dpatch = frame.depth[y0:y1, x0:x1]
     front = t < dpatch[iy, ix]
     if not front.any():
         return
     iy, ix, t, rh = iy[front], ix[front], t[front], rh[front]
+    xs, ys = xs.astype(np.float64), ys.astype(np.float64)
+    ea = ea - s_mid  # from here on s is measured from the tube's start again
+    a0 = a0 - s_mid * e
     px_ = xs[0, ix] * t
     py_ = ys[iy, 0] * t
     pz_ = t
@@ -290,11 +358,9 @@ def draw_tube_chunk(scene: Scene, cam: ViewCamera, frame: Frame, tube: Tube, s_l
     if tube.material == "bark":
         # Plates and blotches at the cm scale, fine grain, a few streaks, horizontal lenticels: texture in
         # every direction, because our phones' baselines are vertical and matching runs along the trunk.
-        plates = tx.sample("soil", u, v, texel_mm=1.2)
-        fine = tx.sample("bark_fine", u, v, texel_mm=0.4)
-        streak = tx.sample("bark", u, v, texel_mm=0.6)
+        n = tx.sample(("soil", "bark_fine", "bark", "foliage"), u, v, texel_mm=0.6)
+        plates, fine, streak, blotch = n[:, 0], n[:, 1], n[:, 2], n[:, 3]
         lent = np.clip(tx.sample("speckle", u * 0.35, v, texel_mm=0.5) - 1.7, 0.0, 1.0)
-        blotch = tx.sample("foliage", u, v, texel_mm=3.0)
         val = 0.76 + 0.16 * plates + 0.07 * fine + 0.05 * streak + 0.35 * lent
         tint = 1.0 + 0.07 * blotch
     else:
@@ -361,19 +427,29 @@ def fruit_center_cam(fruit: Fruit, cam: ViewCamera) -> np.ndarray:
     return cam.to_cam(fruit.center + (fruit.motion_mm if cam.moved else 0.0))
 
 
-def _spheroid_quadratic(fruit: Fruit, cam: ViewCamera, xs: np.ndarray, ys: np.ndarray):
+def _spheroid_rays(fruit: Fruit, cam: ViewCamera, xs: np.ndarray, ys: np.ndarray):
+    """Per-ray test against the fruit: stretch space along its axis so the spheroid becomes a sphere of
+    radius r_equator, then use |d' x c'|^2 <= r^2 |d'|^2 (linear terms only, no cancellation)."""
     c = fruit_center_cam(fruit, cam)
     a = cam.dir_to_cam(fruit.axis)
-    inv_e = 1.0 / fruit.r_equator_mm ** 2
-    k = 1.0 / fruit.r_polar_mm ** 2 - inv_e
-    da = a[0] * xs + a[1] * ys + a[2]
-    dc = c[0] * xs + c[1] * ys + c[2]
-    dd = xs * xs + ys * ys + 1.0
-    ca = float(c @ a)
-    qa = dd * inv_e + da * da * k
-    qb = dc * inv_e + da * ca * k
-    qc = float(c @ c) * inv_e + ca * ca * k - 1.0
-    return qa, qb, qc, c, a
+    k = fruit.r_equator_mm / fruit.r_polar_mm
+    S = np.eye(3) + (k - 1.0) * np.outer(a, a)
+    cs = S @ c
+    # d' = S d and d' x c' are linear in (xs, ys): rows of coefficients.
+    lx = cs[2] * S[1] - cs[1] * S[2]
+    ly = cs[0] * S[2] - cs[2] * S[0]
+    lz = cs[1] * S[0] - cs[0] * S[1]
+    cx_ = lx[0] * xs + (lx[1] * ys + lx[2])
+    cy_ = ly[0] * xs + (ly[1] * ys + ly[2])
+    cz_ = lz[0] * xs + (lz[1] * ys + lz[2])
+    dpx = S[0, 0] * xs + (S[0, 1] * ys + S[0, 2])
+    dpy = S[1, 0] * xs + (S[1, 1] * ys + S[1, 2])
+    dpz = S[2, 0] * xs + (S[2, 1] * ys + S[2, 2])
+    dd = dpx * dpx + dpy * dpy + dpz * dpz
+    cross2 = cx_ * cx_ + cy_ * cy_ + cz_ * cz_
+    disc = fruit.r_equator_mm ** 2 * dd - cross2
+    dc = dpx * cs[0] + dpy * cs[1] + dpz * cs[2]
+    return disc, dc, dd, c, a
 
 
 def fruit_silhouette_px(fruit: Fruit, cam: ViewCamera) -> int:
@@ -384,9 +460,9 @@ def fruit_silhouette_px(fruit: Fruit, cam: ViewCamera) -> int:
         return 0
     x0, y0, x1, y1 = (int(math.floor(box[0])), int(math.floor(box[1])), int(math.ceil(box[2])) + 1,
                       int(math.ceil(box[3])) + 1)
-    xs, ys = _ray_grid(cam, x0, x1, y0, y1, np.float64)
-    qa, qb, qc, *_ = _spheroid_quadratic(fruit, cam, xs, ys)
-    return int(np.count_nonzero(qb * qb - qa * qc > 0))
+    xs, ys = _ray_grid(cam, x0, x1, y0, y1, np.float32)
+    disc, *_ = _spheroid_rays(fruit, cam, xs, ys)
+    return int(np.count_nonzero(disc > 0))
 
 
 def draw_fruit(scene: Scene, cam: ViewCamera, frame: Frame, fruit: Fruit, light: CamLight) -> None:
@@ -401,21 +477,22 @@ def draw_fruit(scene: Scene, cam: ViewCamera, frame: Frame, fruit: Fruit, light:
         return
     inside = (sbox[0] >= 0 and sbox[1] >= 0 and sbox[2] < cam.width_px - 1 and sbox[3] < cam.height_px - 1)
     x0, y0, x1, y1 = box
-    xs, ys = _ray_grid(cam, x0, x1, y0, y1, np.float64)
-    qa, qb, qc, c, a = _spheroid_quadratic(fruit, cam, xs, ys)
-    disc = qb * qb - qa * qc
+    xs, ys = _ray_grid(cam, x0, x1, y0, y1, np.float32)
+    disc, dc, dd, c, a = _spheroid_rays(fruit, cam, xs, ys)
     hit = disc > 0
     n_hit = int(np.count_nonzero(hit))
     frame.silhouette_px[fruit.obj_id] = n_hit if inside else fruit_silhouette_px(fruit, cam)
     if not n_hit:
         return
     iy, ix = np.nonzero(hit)
-    t = (qb[iy, ix] - np.sqrt(disc[iy, ix])) / qa[iy, ix]
+    dd_h = dd[iy, ix].astype(np.float64)
+    t = (dc[iy, ix] - np.sqrt(disc[iy, ix].astype(np.float64))) / dd_h
     dpatch = frame.depth[y0:y1, x0:x1]
     front = t < dpatch[iy, ix]
     iy, ix, t = iy[front], ix[front], t[front]
     if not len(t):
         return
+    xs, ys = xs.astype(np.float64), ys.astype(np.float64)
     qx = xs[0, ix] * t - c[0]
     qy = ys[iy, 0] * t - c[1]
     qz = t - c[2]
@@ -432,9 +509,9 @@ def draw_fruit(scene: Scene, cam: ViewCamera, frame: Frame, fruit: Fruit, light:
     lon = np.arctan2(px_ * f2[0] + py_ * f2[1] + pz_ * f2[2], px_ * f1[0] + py_ * f1[1] + pz_ * f1[2])
     u = (lon * fruit.r_equator_mm + fruit.tex_offset[0]).astype(np.float32)
     v = (along + fruit.tex_offset[1]).astype(np.float32)
-    streak = tx.sample("bark", u, v, texel_mm=0.35)
-    blotch = tx.sample("foliage", u, v, texel_mm=1.2)
-    dots = np.clip(tx.sample("speckle", u, v, texel_mm=0.25) - 2.0, 0.0, 1.0)
+    n = tx.sample(("bark", "foliage", "speckle"), u, v, texel_mm=0.35)
+    streak, blotch = n[:, 0], n[:, 1]
+    dots = np.clip(n[:, 2] - 2.0, 0.0, 1.0)
     bd = cam.dir_to_cam(fruit.blush_dir)
     radial = np.stack([qx, qy, qz], axis=-1) / np.sqrt(qx * qx + qy * qy + qz * qz + 1e-9)[:, None]
     side = radial @ bd
@@ -565,7 +642,7 @@ def render(scene: Scene, cam: ViewCamera, chunk_mm: float = 250.0) -> Frame:
     ops: list[tuple[float, int, str, object]] = []
     for tube in scene.all_tubes():
         # Long tubes (trunk, posts) in chunks, so each chunk's box stays tight around it.
-        n = max(1, int(math.ceil(tube.length_mm / chunk_mm))) if tube.kind != "branch" else 1
+        n = max(1, int(math.ceil(tube.length_mm / (chunk_mm if tube.kind != "branch" else 100.0))))
         edges = np.linspace(0.0, tube.length_mm, n + 1)
         ends = cam.to_cam(tube.p0[None, :] + edges[:, None] * tube.axis[None, :])
         r_max = float(tube.r_knots.max())

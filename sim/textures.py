@@ -54,17 +54,30 @@ def tile(name: str) -> np.ndarray:
     return t
 
 
-def sample(name: str, u: np.ndarray, v: np.ndarray, texel_mm: float) -> np.ndarray:
-    """Sample tile `name` at surface coordinates u (tile x) and v (tile y) in mm; result has u's shape."""
-    t = tile(name)
+@cache
+def stack(names: tuple[str, ...]) -> np.ndarray:
+    """Several tiles as the channels of one (up to 4): one remap samples them all at the same point."""
+    t = np.ascontiguousarray(np.stack([tile(n) for n in names], axis=-1))
+    t.setflags(write=False)
+    return t
+
+
+def sample(name: str | tuple[str, ...], u: np.ndarray, v: np.ndarray, texel_mm: float) -> np.ndarray:
+    """Sample tile `name` (or a stack of tiles) at surface coordinates u (tile x), v (tile y) in mm.
+
+    The result has u's shape (plus a channel axis for a stack); the tile repeats for any coordinate.
+    """
+    t = stack(name) if isinstance(name, tuple) else tile(name)
     inv = np.float32(1.0 / texel_mm)
     shape = np.shape(u)
-    mx = np.asarray(u, dtype=np.float32) * inv
-    my = np.asarray(v, dtype=np.float32) * inv
-    # cv2.remap wraps only within its float range; keep coordinates near the tile for precision.
-    n = np.float32(TILE_PX)
-    mx -= np.floor(mx / n) * n
-    my -= np.floor(my / n) * n
+    mx = np.multiply(u, inv, dtype=np.float32)
+    my = np.multiply(v, inv, dtype=np.float32)
+    # Reduce into the tile: cv2.remap's fast path needs in-range coordinates (BORDER_WRAP covers the seam).
+    for m in (mx, my):
+        q = m * np.float32(1.0 / TILE_PX)
+        np.floor(q, out=q)
+        q *= np.float32(TILE_PX)
+        m -= q
     if mx.ndim == 2 and mx.shape[1] < 32000:
         return cv2.remap(t, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
     # Pixel lists: fold into rows of 1024 (cv2 maps must be 2-D and not too wide).
@@ -76,4 +89,5 @@ def sample(name: str, u: np.ndarray, v: np.ndarray, texel_mm: float) -> np.ndarr
     px[:size], py[:size] = flat_x, flat_y
     out = cv2.remap(t, px.reshape(rows, 1024), py.reshape(rows, 1024), cv2.INTER_LINEAR,
                     borderMode=cv2.BORDER_WRAP)
-    return out.ravel()[:size].reshape(shape)
+    out = out.reshape(rows * 1024, -1)[:size]
+    return out.reshape(shape + out.shape[1:]) if isinstance(name, tuple) else out.reshape(shape)

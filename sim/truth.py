@@ -134,6 +134,7 @@ def _trunk_visible(frame: Frame, tree: Tree, box) -> float:
 
 def fruit_truth(scene: Scene, main: ViewCamera, frame_main: Frame, frame_uw: Frame | None) -> list[dict]:
     out = []
+    uw_counts = np.bincount(frame_uw.ids.ravel(), minlength=len(scene.objects)) if frame_uw is not None else None
     for f in scene.all_fruits():
         c = main.to_cam(f.center)
         sbox = _sphere_box(c, max(f.r_equator_mm, f.r_polar_mm), main)
@@ -151,7 +152,7 @@ def fruit_truth(scene: Scene, main: ViewCamera, frame_main: Frame, frame_uw: Fra
         }
         if frame_uw is not None:
             full_uw = frame_uw.silhouette_px.get(f.obj_id, 0)
-            n_uw = int(np.count_nonzero(frame_uw.ids == f.obj_id)) if full_uw else 0
+            n_uw = int(uw_counts[f.obj_id]) if full_uw else 0
             entry["visible_fraction_ultrawide"] = (n_uw / full_uw) if full_uw else 0.0
         out.append(entry)
     return out
