@@ -231,14 +231,17 @@ class Bench:
         for phone in self.s.phones:
             try:
                 phones[phone] = measure_tree(self.pair(phone), m.ours, self.args.tree_backend, self.args.threads,
-                                             self.s.tree_runs, self.s.tree_warmup)
+                                             self.s.tree_runs, self.s.tree_warmup, truth_boxes=m.random_weights)
                 _log(f"bench: tree {phone}: {phones[phone]['stages']['total']['median_ms']:.0f} ms, "
                      f"{phones[phone]['peak_rss_mib']:.0f} MiB")
             except Exception as exc:  # noqa: BLE001 - one phone failing must not lose the others
                 phones[phone] = {"error": str(exc)}
                 _log(f"bench: tree {phone}: {exc}")
         return {"phones": phones, "runs": self.s.tree_runs, "warmup": self.s.tree_warmup,
-                "detector": f"{self.args.tree_backend}, {self.args.threads} threads, {m.ours}"}
+                "detector": f"{self.args.tree_backend}, {self.args.threads} threads, {m.ours}",
+                "boxes": ("the simulator's labels: a random-weight network finds nothing, so it is run and timed "
+                          "but its boxes are replaced so that match and measure see a real tree's objects")
+                if m.random_weights else "the detector's"}
 
     def sim(self) -> dict:
         try:
@@ -284,7 +287,7 @@ def run(args: argparse.Namespace) -> int:
     machine = machine_info()
     cores = machine["usable_cores"]
     results.update({"generated_utc": _now(), "command": command, "quick": bool(args.quick), "threads": args.threads,
-                    "machine": machine, "warnings": []})
+                    "machine": machine})
     b = Bench(args)
     t_all = time.perf_counter()
     for name in sections:
@@ -308,8 +311,6 @@ def run(args: argparse.Namespace) -> int:
                        "other_load_cores": round(load.cores, 2), "note": load_note(load.cores, cores),
                        "quick": bool(args.quick)}
         results[name] = sec
-        if sec["meta"]["note"]:
-            results["warnings"].append(f"{name}: {sec['meta']['note']}")
     if b._models is not None:
         results["model"] = b.model_info()
     results["wall_s"] = round(time.perf_counter() - t_all, 1)

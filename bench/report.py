@@ -98,13 +98,19 @@ def markdown(results: dict) -> str:
              f"logical cores, flags {', '.join(m.get('cpu_flags', [])) or '-'}; kernel {m.get('kernel', '?')}; "
              + ", ".join(f"{k} {v}" for k, v in (m.get("versions") or {}).items() if v),
              f"Threads: **{results.get('threads', '?')}** for every detector, BLAS/OpenMP pools pinned by env. "
-             f"Command: `{results.get('command', '?')}` ({results.get('generated_utc', '?')}"
-             f"{', --quick: too few runs for final figures' if results.get('quick') else ''}).",
+             f"Last command: `{results.get('command', '?')}` ({results.get('generated_utc', '?')}); each section "
+             "below names the command and time that produced it.",
              f"Model: {model.get('weights', '?')}"
              + (" - **random weights**: timings are valid, accuracy figures are not" if model.get("random_weights")
                 else "") + "."]
-    if results.get("warnings"):
-        lines += [""] + [f"> {w}" for w in results["warnings"]]
+    busy = [f"{name} ({sec['meta']['other_load_cores']:.2f} cores)" for name, sec in results.items()
+            if isinstance(sec, dict) and (sec.get("meta") or {}).get("note")]
+    if busy:
+        lines += ["", "> **Measured on a busy machine**: other processes kept cores busy during " + ", ".join(busy)
+                  + ". Those timings are inflated; take final figures with `make bench` on a quiet machine."]
+    quick = [name for name, sec in results.items() if isinstance(sec, dict) and (sec.get("meta") or {}).get("quick")]
+    if quick:
+        lines += ["", f"> Sections from a `--quick` run (too few runs for final figures): {', '.join(quick)}."]
 
     tg = targets(results)
     lines += ["", "## Targets", ""]
@@ -146,7 +152,8 @@ def markdown(results: dict) -> str:
         q = i8.get("quantization", {})
         lines.append(f"{q.get('format')}, activations {q.get('activations')}, weights {q.get('weights')}, "
                      f"{q.get('calibration')} calibration on {i8.get('calibration_images')} images "
-                     f"({i8.get('calibration_source')}) through the detector's letterbox. Files: {i8.get('sidecars')}.")
+                     f"({i8.get('calibration_source')}) through the detector's letterbox. "
+                     f"Sidecar: {i8.get('sidecar')}.")
         acc = i8.get("accuracy")
         lines.append("")
         if not acc or acc.get("not_run"):
@@ -175,7 +182,8 @@ def markdown(results: dict) -> str:
     if _section_head(lines, "Whole tree (two JPEGs -> five phenotypes)", tr):
         lines.append(f"device.pipeline.run_pair with default PipelineOptions, detector {tr['detector']}; median over "
                      f"{tr['runs']} runs after {tr['warmup']} warm-up in a fresh process per phone; peak RSS of that "
-                     f"process (detector included). Paper: within {PAPER_TREE_S:.0f} s per tree.")
+                     f"process (detector included). Boxes: {tr.get('boxes', 'the detector')}. "
+                     f"Paper: within {PAPER_TREE_S:.0f} s per tree.")
         lines.append("")
         rows = []
         for phone, t in tr["phones"].items():
@@ -185,12 +193,20 @@ def markdown(results: dict) -> str:
             rows.append([phone, f"{t['main_mp']} MP", f"{t['virtual']['size_px'][0]}x{t['virtual']['size_px'][1]}"]
                         + [_f(t["stages"][s]["median_ms"], 0) for s in STAGES] + [_f(t["peak_rss_mib"], 0)])
         lines += _table(["phone", "main", "virtual WxH"] + [f"{s} ms" for s in STAGES] + ["peak RSS MiB"], rows)
+        for phone, t in tr["phones"].items():
+            if "phenotypes" in t:
+                lines.append("")
+                lines.append(f"{phone}: {t['detections']} boxes; flags {t['flags'] or 'none'}")
 
     sm = results.get("sim")
     if _section_head(lines, "Simulator speed", sm):
-        lines.append("```")
-        lines.append(json.dumps(sm.get("result"), indent=1)[:3000])
-        lines.append("```")
+        res = sm.get("result") or {}
+        lines.append(f"bench/sim_speed.py measure_sim_speed, {sm.get('threads', 1)} thread(s), fresh process "
+                     f"(peak RSS {_f(sm.get('peak_rss_mib'), 0)} MiB)")
+        lines.append("")
+        lines += _table(["figure", "value"], [[k, _f(v, 3) if isinstance(v, float) else v] for k, v in res.items()
+                                              if isinstance(v, (int, float, str))]
+                        + [[f"target {k}", v] for k, v in (res.get("targets") or {}).items()])
 
     ac = results.get("accuracy")
     if _section_head(lines, "Accuracy (paper Table 3 layout)", ac):

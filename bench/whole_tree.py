@@ -41,12 +41,40 @@ def ensure_pair(cache_dir: str | Path, phone: str, seed: int = 1, log=print, tim
     return found[0]
 
 
-def _tree_child(pair: str, sidecar: str, backend: str, threads: int, runs: int, warmup: int) -> dict:
+class TruthBoxDetector:
+    """The real detector, run and timed as usual, whose boxes are then replaced by the simulator's labels.
+
+    For random weights only: such a network finds nothing, and a pipeline with no boxes skips matching
+    and measuring, so its stage times would say nothing. The labels (truth.json, upright main px) are
+    scaled to the image the pipeline hands the detector (the virtual main image, a pure rescale).
+    """
+
+    def __init__(self, detector, truth_json: Path):
+        import json
+
+        self.detector = detector
+        truth = json.loads(Path(truth_json).read_text())
+        self.main_width_px = float(truth["camera"]["main"]["width_px"])
+        self.labels = [(int(lb["cls"]), str(lb["name"]), tuple(float(v) for v in lb["box_px"]))
+                       for lb in truth["labels"]]
+
+    def __call__(self, image_bgr):
+        from applepheno.device.detect import Detection
+
+        self.detector(image_bgr)  # the network's cost stays in the detect stage
+        s = image_bgr.shape[1] / self.main_width_px
+        return [Detection(c, n, 1.0, tuple((v + 0.5) * s - 0.5 for v in box)) for c, n, box in self.labels]
+
+
+def _tree_child(pair: str, sidecar: str, backend: str, threads: int, runs: int, warmup: int,
+                truth_boxes: bool = False) -> dict:
     """In a child process: the pipeline on one pair, repeatedly; per-stage times and what it measured."""
     from applepheno.device.detect import load_detector
     from applepheno.device.pipeline import PipelineOptions, run_pair
 
     det = load_detector(sidecar, backend=backend, threads=threads)
+    if truth_boxes:
+        det = TruthBoxDetector(det, Path(pair) / "truth.json")
     opts = PipelineOptions()
     first = None
     stage_runs: dict[str, list[float]] = {s: [] for s in STAGES}
@@ -68,12 +96,13 @@ def _tree_child(pair: str, sidecar: str, backend: str, threads: int, runs: int, 
 
 
 def measure_tree(pair: str | Path, sidecar: str | Path, backend: str = "onnxruntime", threads: int = 2,
-                 runs: int = 3, warmup: int = 1) -> dict:
+                 runs: int = 3, warmup: int = 1, truth_boxes: bool = False) -> dict:
     iso = run_isolated("applepheno.bench.whole_tree:_tree_child",
                        {"pair": str(pair), "sidecar": str(sidecar), "backend": backend, "threads": threads,
-                        "runs": runs, "warmup": warmup}, threads=threads)
+                        "runs": runs, "warmup": warmup, "truth_boxes": truth_boxes}, threads=threads)
     main = Path(pair) / "main.jpg"
     return {**iso.result, "pair": str(pair), "backend": backend, "threads": threads, "sidecar": str(sidecar),
+            "boxes": "simulator labels (detector still run)" if truth_boxes else "detector",
             "peak_rss_mib": iso.peak_rss_mib, "runs": runs, "warmup": warmup,
             "main_mp": round(iso.result["main_wh"][0] * iso.result["main_wh"][1] / 1e6, 1),
             "main_jpeg_mib": round(main.stat().st_size / 2**20, 2) if main.is_file() else None}

@@ -1,0 +1,222 @@
+"""bench/: correctness of the harness, the FLOP counter, the int8 quantizer and the report logic (no timings)."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import onnx
+import pytest
+import yaml
+from onnx import TensorProto, helper, numpy_helper
+
+from applepheno.bench import floor, harness, report
+from applepheno.bench.detector_map import label_path, read_labels
+from applepheno.bench.whole_tree import STAGES, TruthBoxDetector
+
+
+# ---------------------------------------------------------------------------------------------- harness
+def test_percentile_matches_numpy_linear_interpolation():
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 5, 20, 37):
+        xs = rng.exponential(50.0, n).tolist()
+        for q in (0, 10, 50, 90, 100):
+            assert harness.percentile(xs, q) == pytest.approx(float(np.percentile(xs, q)))
+    assert harness.median([5, 1, 3]) == 3
+    assert harness.median([4, 1, 3, 2]) == 2.5
+    with pytest.raises(ValueError):
+        harness.percentile([], 50)
+    with pytest.raises(ValueError):
+        harness.percentile([1.0], 101)
+
+
+def test_time_call_counts_warmup_and_runs():
+    calls = []
+    t = harness.time_call(lambda: calls.append(1), runs=7, warmup=2)
+    assert len(calls) == 9 and t.n == 7 and t.warmup == 2
+    d = t.as_dict()
+    assert d["runs"] == 7 and len(d["runs_ms"]) == 7
+    assert d["min_ms"] <= d["median_ms"] <= d["p90_ms"]
+
+
+def test_run_isolated_returns_result_and_the_childs_own_peak():
+    hog = np.ones(400 * 2**20, np.uint8)  # this process is big; its children must not inherit that peak
+    target = "applepheno.bench.floor:_sgemm_child"
+    small = harness.run_isolated(target, {"sizes": [64], "repeats": 1}, threads=1)
+    big = harness.run_isolated(target, {"sizes": [3072], "repeats": 1}, threads=1)
+    assert set(big.result["gflops_per_size"]) == {"3072"}
+    # three 3072^2 float32 matrices = 108 MiB more in the big child, and neither near the parent's 400 MiB
+    assert 90 < big.peak_rss_mib - small.peak_rss_mib < 200
+    assert small.peak_rss_mib < harness.peak_rss_mib() - 300
+    del hog
+    with pytest.raises(RuntimeError, match="failed"):
+        harness.run_isolated("applepheno.bench.harness:no_such_function", {})
+
+
+def test_other_load_and_note():
+    with harness.OtherLoad() as load:
+        sum(range(10000))
+    assert load.cores >= 0.0
+    assert harness.load_note(0.0, 2) is None
+    assert "busy" in harness.load_note(1.5, 2)
+
+
+def test_thread_env_pins_every_pool():
+    env = harness.thread_env(2)
+    assert all(env[k] == "2" for k in harness.THREAD_ENV)
+
+
+# ---------------------------------------------------------------------------------------------- FLOPs
+def _tiny_net(path, h=32, w=32, head_channels=27):
+    """images (1,3,h,w) -> conv 3x3 s2 (8) -> relu -> depthwise 3x3 s2 (8 groups) -> 1x1 s2 conv -> head."""
+    rng = np.random.default_rng(0)
+    inits = [numpy_helper.from_array(rng.normal(0, 0.3, (8, 3, 3, 3)).astype(np.float32), "w1"),
+             numpy_helper.from_array(rng.normal(0, 0.1, 8).astype(np.float32), "b1"),
+             numpy_helper.from_array(rng.normal(0, 0.3, (8, 1, 3, 3)).astype(np.float32), "w2"),
+             numpy_helper.from_array(rng.normal(0, 0.3, (head_channels, 8, 1, 1)).astype(np.float32), "w3")]
+    nodes = [helper.make_node("Conv", ["images", "w1", "b1"], ["c1"], kernel_shape=[3, 3], strides=[2, 2],
+                              pads=[1, 1, 1, 1]),
+             helper.make_node("Relu", ["c1"], ["r1"]),
+             helper.make_node("Conv", ["r1", "w2"], ["c2"], kernel_shape=[3, 3], strides=[2, 2], pads=[1, 1, 1, 1],
+                              group=8),
+             helper.make_node("Conv", ["c2", "w3"], ["head_p3"], kernel_shape=[1, 1], strides=[2, 2])]
+    graph = helper.make_graph(nodes, "tiny", [helper.make_tensor_value_info("images", TensorProto.FLOAT,
+                                                                            [1, 3, h, w])],
+                              [helper.make_tensor_value_info("head_p3", TensorProto.FLOAT,
+                                                             [1, head_channels, h // 8, w // 8])], inits)
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])
+    model.ir_version = 8
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+    return path
+
+
+def test_flop_counter_on_a_tiny_conv_net(tmp_path):
+    d = floor.onnx_macs(_tiny_net(tmp_path / "tiny.onnx", 32, 48))
+    # by hand: out HxW 16x24, 8x12, 4x6
+    conv1 = 8 * 16 * 24 * (3 * 3 * 3)
+    depthwise = 8 * 8 * 12 * (1 * 3 * 3)
+    head = 27 * 4 * 6 * (8 * 1 * 1)
+    assert d["macs"] == conv1 + depthwise + head
+    assert d["flops"] == 2 * d["macs"]
+    assert d["input_shape"] == [1, 3, 32, 48]
+    assert floor.floor_ms(d["flops"], 100.0) == pytest.approx(d["flops"] / 100e9 * 1000)
+
+
+def test_sgemm_rate_child_reports_every_size():
+    r = floor.measure_sgemm(threads=1, sizes=(128, 256), repeats=1)
+    assert set(r["gflops_per_size"]) == {"128", "256"} and r["gflops"] > 0
+    assert r["gflops"] == max(r["gflops_per_size"].values())
+
+
+# ---------------------------------------------------------------------------------------------- int8
+def _tiny_detector(tmp_path):
+    _tiny_net(tmp_path / "tiny.onnx", 32, 32)
+    side = tmp_path / "tiny.yaml"
+    side.write_text(yaml.safe_dump({
+        "format": "applepheno-detector/1", "names": ["fruit", "graft", "trunk", "whole_tree"],
+        "input_size": [32, 32], "strides": [8], "anchors": [[10, 13, 16, 30, 33, 23]],
+        "preprocess": {"channel_order": "RGB", "scale": 1 / 255.0, "letterbox_color": [114, 114, 114]},
+        "input_blob": "images", "output_blobs": ["head_p3"], "output_layout": "raw_conv",
+        "files": {"onnx": "tiny.onnx"}}))
+    return side
+
+
+def _images(folder, n, seed):
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    paths = []
+    for i in range(n):
+        img = cv2.GaussianBlur(rng.integers(0, 256, (48, 40, 3), dtype=np.uint8), (5, 5), 0)
+        paths.append(folder / f"im{i}.jpg")
+        cv2.imwrite(str(paths[-1]), img)
+    return paths
+
+
+def test_int8_quantizer_tracks_fp32_on_a_tiny_net(tmp_path):
+    from applepheno.bench.quantize import quantize_detector, record_accuracy
+    from applepheno.device.detect import load_detector, preprocess
+
+    side = _tiny_detector(tmp_path)
+    q_side = quantize_detector(side, _images(tmp_path / "calib", 12, 1), tmp_path / "int8")
+    meta = yaml.safe_load(q_side.read_text())
+    assert meta["precision"] == "int8" and meta["files"]["onnx"] == "tiny.int8.onnx"
+    q_model = onnx.load(str(q_side.parent / "tiny.int8.onnx"))
+    ops = {n.op_type for n in q_model.graph.node}
+    assert {"QuantizeLinear", "DequantizeLinear"} <= ops  # QDQ format
+    fp32 = load_detector(side, backend="onnxruntime", threads=1)
+    int8 = load_detector(q_side, backend="onnxruntime", threads=1)
+    for path in _images(tmp_path / "test", 3, 2):
+        chw, _ = preprocess(cv2.imread(str(path)), fp32.spec)
+        a, b = fp32.run(chw)[0].ravel(), int8.run(chw)[0].ravel()
+        assert np.corrcoef(a, b)[0, 1] > 0.98
+        assert not np.array_equal(a, b)  # it really is a different (quantized) model
+    assert record_accuracy(q_side, 0.80, 0.795, "val") is True
+    assert record_accuracy(q_side, 0.80, 0.785, "val") is False
+    assert yaml.safe_load(q_side.read_text())["accuracy"]["offered"] is False
+
+
+# ---------------------------------------------------------------------------------------------- mAP inputs
+def test_labels_scale_to_pixels(tmp_path):
+    img = tmp_path / "ds" / "images" / "val" / "a.jpg"
+    lab = label_path(img)
+    assert lab == tmp_path / "ds" / "labels" / "val" / "a.txt"
+    lab.parent.mkdir(parents=True)
+    lab.write_text("2 0.5 0.25 0.2 0.1\n")
+    gt = read_labels(lab, 200, 100)
+    np.testing.assert_allclose(gt, [[2, 80, 20, 120, 30]])
+    assert read_labels(tmp_path / "missing.txt", 10, 10).shape == (0, 5)
+
+
+# ---------------------------------------------------------------------------------------------- whole tree
+def test_truth_boxes_land_where_the_pipeline_maps_them_back(tmp_path):
+    truth = {"camera": {"main": {"width_px": 4000}},
+             "labels": [{"cls": 0, "name": "fruit", "box_px": [1000.0, 2000.0, 1100.0, 2120.0]}]}
+    (tmp_path / "truth.json").write_text(json.dumps(truth))
+    seen = []
+    det = TruthBoxDetector(lambda im: seen.append(im.shape), tmp_path / "truth.json")
+    image = np.zeros((750, 1000, 3), np.uint8)  # the virtual main image at 1/4 of the photo
+    (d,) = det(image)
+    assert seen == [image.shape]  # the real detector still ran on the image
+    s = 1000 / 4000
+    back = (np.asarray(d.box) + 0.5) / s - 0.5  # VirtualCamera.to_main_px
+    np.testing.assert_allclose(back, truth["labels"][0]["box_px"])
+
+
+# ---------------------------------------------------------------------------------------------- report
+def _row(label, size, median_ms):
+    return {"label": label, "size": size, "net": {"median_ms": median_ms, "p90_ms": median_ms * 1.1},
+            "call": {"median_ms": median_ms + 3}, "round_medians_ms": [median_ms], "peak_rss_mib": 100.0,
+            "model_file": "m", "net_over_190": median_ms / 190, "net_over_floor": None}
+
+
+def test_targets_pick_the_best_backend_and_judge_each_target():
+    rows = {f"{r['label']}|{r['size']}": r for r in (
+        _row("onnxruntime fp32", "640x480", 45.0), _row("opencv dnn fp32", "640x480", 85.0),
+        _row("ncnn (our files)", "640x480", 70.0), _row("ncnn (pnnx files)", "640x480", 75.0),
+        _row("ncnn (our files)", "640x640", 100.0), _row("ncnn (pnnx files)", "640x640", 90.0),
+        _row("onnxruntime int8", "640x480", 25.0))}
+    sgemm = {"gflops": 300.0, "threads": 2, "method": "m", "gflops_per_size": {"4096": 300.0}}
+    flops = {"640x480": {"macs": 5.9e9, "gflops": 11.8, "file": "m.onnx"}}
+    results = {"floor": {"floor_ms": {"640x480": 40.0}, "sgemm": sgemm, "model_flops": flops, "convention": "c"},
+               "detect": {"rows": rows, "threads": 2, "rounds": 2, "runs_per_round": 20, "warmup": 3, "image": "x"},
+               "int8": {"accuracy": {"drop_points": 0.4, "random_weights": False, "offered": True, "data": "d",
+                                     "fp32": {"map50": 0.8, "map50_95": 0.5, "images": 10},
+                                     "int8": {"map50": 0.796, "map50_95": 0.5, "images": 10}}},
+               "tree": {"runs": 3, "warmup": 1, "detector": "d", "phones": {"realme-gt-neo2": {
+                   "stages": {s: {"median_ms": 1200.0 if s == "total" else 200.0} for s in STAGES},
+                   "peak_rss_mib": 900.0, "main_mp": 64.4, "virtual": {"size_px": [2951, 3944]}}}}}
+    t = {x["target"]: x for x in report.targets(results)}
+    fp32 = next(v for k, v in t.items() if k.startswith("fp32"))
+    assert fp32["value"].startswith("onnxruntime fp32") and fp32["met"] is True  # 45 / 40 = 1.125
+    assert next(v for k, v in t.items() if k.startswith("int8"))["met"] is True
+    ours = {k: v["met"] for k, v in t.items() if k.startswith("our NCNN")}
+    assert ours == {"our NCNN files no slower than pnnx's in the same ncnn (640x640)": False,
+                    "our NCNN files no slower than pnnx's in the same ncnn (640x480)": True}
+    assert next(v for k, v in t.items() if k.startswith("whole 64 MP"))["met"] is False  # 1.2 s
+    results["int8"]["accuracy"]["random_weights"] = True
+    i8 = next(x for x in report.targets(results) if x["target"].startswith("int8"))
+    assert i8["met"] is None  # fast enough, but random weights say nothing about accuracy
+    md = report.markdown(results)
+    assert "| onnxruntime int8 | 640x480 |" in md and "## Targets" in md
