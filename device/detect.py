@@ -200,18 +200,23 @@ class NcnnDetector(Detector):
     backend = "ncnn"
 
     def __init__(self, spec: ModelSpec, threads: int = 2, conf_thres: float = 0.25, iou_thres: float = 0.45,
-                 param: Path | None = None, bin_path: Path | None = None, fp16: bool = True):
+                 param: Path | None = None, bin_path: Path | None = None, fp16: bool | None = None,
+                 options: dict[str, bool] | None = None):
         super().__init__(spec, threads, conf_thres, iou_thres)
         import ncnn
 
         param = param or spec.file("ncnn_param")
         bin_path = bin_path or spec.file("ncnn_bin")
+        if fp16 is None:  # fp16 storage/arithmetic goes with fp16 weights; an fp32 export runs in fp32
+            fp16 = spec.files.get("ncnn_bin_fp16", spec.files.get("ncnn_bin")) == bin_path.name
         self.net = ncnn.Net()
         opt = self.net.opt
         opt.num_threads = self.threads
         opt.use_vulkan_compute = False
-        # fp16 storage/arithmetic where the CPU has it (the phone does); off for exact fp32 parity checks
+        # fp16 storage/arithmetic where the CPU has it (the phone does)
         opt.use_fp16_storage = opt.use_fp16_packed = opt.use_fp16_arithmetic = bool(fp16)
+        for key, value in (options or {}).items():  # must precede loading: pipelines are built then
+            setattr(opt, key, value)
         if self.net.load_param(str(param)) != 0:
             raise UserError(f"{param}: ncnn cannot parse this .param file")
         if self.net.load_model(str(bin_path)) != 0:

@@ -1,0 +1,74 @@
+"""`applepheno export onnx|ncnn|verify`: export a checkpoint and prove the NCNN files in the ncnn runtime."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from applepheno.errors import UserError
+
+
+def _imgsz(values: list[int]) -> tuple[int, int]:
+    if len(values) == 1:
+        return values[0], values[0]
+    if len(values) == 2:
+        return values[0], values[1]
+    raise UserError(f"--imgsz {' '.join(map(str, values))}: give one size or HEIGHT WIDTH")
+
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--weights", required=True, type=Path, help="checkpoint (.pt) written by applepheno train")
+    p.add_argument("--out", required=True, type=Path, help="output folder")
+    p.add_argument("--imgsz", nargs="+", type=int, default=[640, 640], metavar="N",
+                   help="network input: one size or HEIGHT WIDTH (default 640 640)")
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="export_command", metavar="{onnx,ncnn,verify}", required=True)
+    p = sub.add_parser("onnx", help="checkpoint -> simplified ONNX + sidecar")
+    _add_common(p)
+    p.add_argument("--opset", type=int, default=13, help="ONNX opset, 12..17 (default 13)")
+    p.set_defaults(func=run_onnx)
+
+    p = sub.add_parser("ncnn", help="checkpoint -> ONNX -> our NCNN .param/.bin (+ pnnx's with --pnnx)")
+    _add_common(p)
+    prec = p.add_mutually_exclusive_group()
+    prec.add_argument("--fp16", dest="fp16", action="store_true", default=True,
+                      help="main .bin holds fp16 convolution weights (default; an fp32 .bin is written too)")
+    prec.add_argument("--fp32", dest="fp16", action="store_false", help="main .bin holds fp32 weights")
+    p.add_argument("--pnnx", action="store_true", help="also convert with pnnx into OUT/pnnx/ (for bench)")
+    p.set_defaults(func=run_ncnn)
+
+    p = sub.add_parser("verify", help="ncnn vs onnxruntime parity of an exported model; exit 1 on failure")
+    p.add_argument("model", type=Path, help="export folder (or its sidecar .yaml)")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--images", nargs="*", type=Path, default=None,
+                   help="images for the image checks (default: simulator renders, else shared photos)")
+    p.set_defaults(func=run_verify)
+
+
+def run_onnx(args: argparse.Namespace) -> int:
+    from applepheno.export.onnx_export import export_onnx
+
+    path = export_onnx(args.weights, args.out / f"{args.weights.stem}.onnx", _imgsz(args.imgsz), opset=args.opset)
+    print(f"wrote {path} and {path.with_suffix('.yaml').name}")
+    return 0
+
+
+def run_ncnn(args: argparse.Namespace) -> int:
+    from applepheno.export.build import export_ncnn
+
+    sidecar = export_ncnn(args.weights, args.out, _imgsz(args.imgsz), fp16=args.fp16, with_pnnx=args.pnnx)
+    stem = sidecar.stem
+    names = [f"{stem}.onnx", f"{stem}.param", f"{stem}.bin", f"{stem}.{'fp32' if args.fp16 else 'fp16'}.bin",
+             sidecar.name] + ([f"pnnx/{stem}.param", f"pnnx/{stem}.bin"] if args.pnnx else [])
+    print(f"wrote into {args.out}: {', '.join(names)}")
+    return 0
+
+
+def run_verify(args: argparse.Namespace) -> int:
+    from applepheno.export.verify import verify_ncnn
+
+    report = verify_ncnn(args.model, images=args.images, threads=args.threads)
+    print(report.table())
+    return 0 if report.ok else 1
