@@ -290,16 +290,23 @@ def transfer_residual_px(m: np.ndarray, v: np.ndarray, rot: np.ndarray, b_hat: n
 # --- robust estimation ---------------------------------------------------------------------------------
 
 def _ransac(m: np.ndarray, v: np.ndarray, b_hat: np.ndarray, focal_px: float, threshold_px: float,
-            iters: int, rng: np.random.Generator, basis: np.ndarray) -> np.ndarray:
-    """Best rotation (near the identity: v is already prior-rotated) by MSAC over 3-point samples."""
+            iters: int, rng: np.random.Generator, basis: np.ndarray,
+            disparity_range_px: tuple[float, float] = (-math.inf, math.inf)) -> np.ndarray:
+    """Best rotation (near the identity: v is already prior-rotated) by MSAC over 3-point samples.
+
+    A match counts as an inlier only when it is near its epipolar line and its parallax is in range (in
+    front of both cameras), so a hypothesis whose weak angle ran away cannot win on the epipolar fit alone.
+    """
     n = len(m)
+    mu = m / np.linalg.norm(m, axis=1, keepdims=True)
+    d_lo, d_hi = disparity_range_px
     mb = np.cross(m, b_hat)
     bv0 = np.cross(b_hat, v)
     den = np.sqrt(bv0[:, 0] ** 2 + bv0[:, 1] ** 2 + mb[:, 0] ** 2 + mb[:, 1] ** 2)
     best_r, best_cost, done, chunk = np.eye(3), math.inf, 0, 200
     thr2 = threshold_px ** 2
     # A small ridge keeps the weak angle of a 3-point solve from running away (it barely moves residuals).
-    ridge = 1e-6 * np.eye(basis.shape[1])
+    ridge = 1e-2 * np.eye(basis.shape[1])
     while done < iters:
         idx = rng.integers(0, n, size=(chunk, 3))
         idx = idx[(idx[:, 0] != idx[:, 1]) & (idx[:, 0] != idx[:, 2]) & (idx[:, 1] != idx[:, 2])]
@@ -319,11 +326,17 @@ def _ransac(m: np.ndarray, v: np.ndarray, b_hat: np.ndarray, focal_px: float, th
                 step = np.zeros((h, basis.shape[1]))
             rh = _exp_batch(step @ basis.T) @ rh
         s = sampson_px(m, v, rh, b_hat, focal_px)
-        cost = np.minimum(s * s, thr2).sum(axis=1)
+        r = np.einsum("hij,nj->hni", rh, v)
+        r /= np.linalg.norm(r, axis=2, keepdims=True)
+        br = np.cross(b_hat, r)
+        d = focal_px * np.einsum("hni,hni->hn", br, np.cross(mu[None], r)) / np.maximum(
+            np.linalg.norm(br, axis=2), 1e-12)
+        s2 = np.where((d > d_lo) & (d < d_hi), s * s, thr2)
+        cost = np.minimum(s2, thr2).sum(axis=1)
         k = int(np.argmin(cost))
         if cost[k] < best_cost:
             best_cost, best_r = float(cost[k]), rh[k]
-            frac = float(np.mean(np.abs(s[k]) < threshold_px))
+            frac = float(np.mean(s2[k] < thr2))
             # Stop once a sample of three inliers has been drawn with 99.9 % confidence.
             if frac > 0:
                 need = math.log(1e-3) / math.log(max(1e-12, 1 - min(frac, 0.999) ** 3))
@@ -401,6 +414,14 @@ def _refused(reason: str, weak: str, corr: Correspondences | None = None, n_inli
         focal_px=0.0 if corr is None else corr.focal_px, detector="" if corr is None else corr.detector)
 
 
+def disparity_range_px(corr: Correspondences, opts: EstimateOptions) -> tuple[float, float]:
+    """Parallax a true match can have: from slightly behind infinity (a weak angle still wrong by up to
+    opts.behind_tolerance_deg) to the nearest plausible point."""
+    f = corr.focal_px
+    d_min = -(2.0 + f * math.tan(math.radians(opts.behind_tolerance_deg)))
+    return d_min, f * corr.baseline_length_mm / opts.min_depth_mm - d_min
+
+
 def epipolar_inliers(corr: Correspondences, rot: np.ndarray, opts: EstimateOptions,
                      kappa: Sequence[float] | None = None, threshold_px: float | None = None) -> np.ndarray:
     """Matches close to their epipolar lines whose parallax puts them in front of both cameras."""
@@ -409,8 +430,7 @@ def epipolar_inliers(corr: Correspondences, rot: np.ndarray, opts: EstimateOptio
     thr = opts.threshold_px if threshold_px is None else threshold_px
     ok = np.abs(sampson_px(corr.m, v, rot, corr.b_hat, f)) < thr
     d = signed_disparity_px(corr.m, v, rot, corr.b_hat, f)
-    d_min = -(2.0 + f * math.tan(math.radians(opts.behind_tolerance_deg)))
-    d_max = f * corr.baseline_length_mm / opts.min_depth_mm - d_min
+    d_min, d_max = disparity_range_px(corr, opts)
     return ok & (d > d_min) & (d < d_max)
 
 
@@ -422,6 +442,7 @@ class _Fit:
     res: np.ndarray
     jac: np.ndarray
     basis: np.ndarray
+    n_ransac_inliers: int
 
 
 def _fit_epipolar(corr: Correspondences, opts: EstimateOptions, fix_weak: bool, fit_distortion: bool) -> _Fit:
@@ -435,9 +456,10 @@ def _fit_epipolar(corr: Correspondences, opts: EstimateOptions, fix_weak: bool, 
     f = corr.focal_px
     schedule = [4.0, 2.0, 1.0, 1.0, 1.0] if fit_distortion else [1.0, 1.0, 1.0]
     thr0 = opts.threshold_px * schedule[0]
-    rot = _ransac(corr.m, corr.v, corr.b_hat, f, thr0, opts.ransac_iters, rng, basis)
+    rot = _ransac(corr.m, corr.v, corr.b_hat, f, thr0, opts.ransac_iters, rng, basis, disparity_range_px(corr, opts))
     kappa = np.zeros(2 if fit_distortion else 0)
     inl = epipolar_inliers(corr, rot, opts, kappa, thr0)
+    n_ransac = int(inl.sum())
     res, jac = np.zeros(0), np.zeros((0, basis.shape[1] + len(kappa)))
     for k, mult in enumerate(schedule):
         if inl.sum() < basis.shape[1] + len(kappa) + 2:
@@ -451,7 +473,7 @@ def _fit_epipolar(corr: Correspondences, opts: EstimateOptions, fix_weak: bool, 
         if np.array_equal(new, inl) and mult == 1.0:
             break
         inl = new
-    return _Fit(rot, kappa, inl, res, jac, basis)
+    return _Fit(rot, kappa, inl, res, jac, basis, n_ransac)
 
 
 def _distortion_fields(corr: Correspondences, kappa: np.ndarray) -> dict:
@@ -481,6 +503,10 @@ def estimate_from_correspondences(corr: Correspondences, opts: EstimateOptions |
     rot = fit.rot @ prior
     frac = n_in / len(corr)
     f = corr.focal_px
+    if n_in < opts.min_inliers and fit.n_ransac_inliers >= max(opts.min_inliers, 2 * n_in + 10):
+        return _refused(f"inconsistent fit: {fit.n_ransac_inliers} of {len(corr)} matches fit one rotation, but "
+                        f"only {n_in} once the fit is refined; an unknown lens distortion? (fit_distortion=True "
+                        "estimates the ultra-wide's)", weak, corr, n_in, prior)
     if n_in < opts.min_inliers or len(fit.res) != n_in:
         return _refused(f"mismatched pair: only {n_in} of {len(corr)} feature matches fit one relative rotation "
                         f"(need {opts.min_inliers}): not the same scene?", weak, corr, n_in, prior)

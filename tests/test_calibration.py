@@ -17,7 +17,7 @@ import yaml
 
 from applepheno.cli import main as cli_main
 from applepheno.device import calibration as cal
-from applepheno.device.camera2 import rotation_from_euler_deg
+from applepheno.device.camera2 import android_undistort_points, rotation_from_euler_deg
 from applepheno.device.geometry import Intrinsics
 from applepheno.device.profiles import load_profile
 from applepheno.errors import UserError
@@ -40,10 +40,16 @@ def texture() -> np.ndarray:
 
 
 def view_at_infinity(texture: np.ndarray, cam: Intrinsics, r_main_from_cam: np.ndarray,
-                     tex_focal_px: float = 800.0) -> np.ndarray:
-    """What a camera sees of a texture on the sky at infinity (the plane z = 1 of the main camera)."""
+                     tex_focal_px: float = 800.0, kappa: tuple | None = None) -> np.ndarray:
+    """What a camera sees of a texture on the sky at infinity (the plane z = 1 of the main camera).
+
+    kappa: the camera's lens distortion (Android model: a distorted pixel's ray is undistort(xd, kappa)).
+    """
     xs, ys = np.meshgrid(np.arange(cam.width_px, dtype=np.float64), np.arange(cam.height_px, dtype=np.float64))
-    rays = np.stack([(xs - cam.cx_px) / cam.focal_px, (ys - cam.cy_px) / cam.focal_px, np.ones_like(xs)], -1)
+    xy = np.stack([(xs - cam.cx_px) / cam.focal_px, (ys - cam.cy_px) / cam.focal_px], -1)
+    if kappa is not None:
+        xy = android_undistort_points(xy, kappa)
+    rays = np.concatenate([xy, np.ones_like(xs)[..., None]], -1)
     world = rays @ np.asarray(r_main_from_cam).T
     th, tw = texture.shape[:2]
     mx = (tex_focal_px * world[..., 0] / world[..., 2] + (tw - 1) / 2).astype(np.float32)
@@ -51,11 +57,11 @@ def view_at_infinity(texture: np.ndarray, cam: Intrinsics, r_main_from_cam: np.n
     return cv2.remap(texture, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT101)
 
 
-def far_pair(texture: np.ndarray, r_main_from_uw: np.ndarray) -> tuple:
+def far_pair(texture: np.ndarray, r_main_from_uw: np.ndarray, kappa: tuple | None = None) -> tuple:
     main = Intrinsics(700.0, 299.5, 399.5, 600, 800)
     uw = Intrinsics(520.0, 309.5, 419.5, 620, 840)
     return (view_at_infinity(texture, main, np.eye(3)), main,
-            view_at_infinity(texture, uw, r_main_from_uw), uw)
+            view_at_infinity(texture, uw, r_main_from_uw, kappa=kappa), uw)
 
 
 # --- relative rotation ---------------------------------------------------------------------------------
@@ -93,6 +99,30 @@ def test_far_scene_calibration_pins_all_three_angles(texture):
     err_free = per_axis_error_deg(free.rotation_main_from_uw, r_true)
     shift_px = math.radians(err_free[0]) * free.focal_px + free.disparity_offset_px
     assert abs(shift_px) < 0.1 and np.all(np.abs(err_free[1:]) < 0.01)
+
+
+def test_unknown_ultrawide_distortion_is_estimated_with_the_rotation(texture):
+    # Barrel distortion of the size the simulator draws: ~10 px at the corners of the main camera's view.
+    kappa = (0.045, 0.007, 0.0, 0.0, 0.0)
+    r_true = rotation_from_euler_deg(*MISALIGN_DEG)
+    main_img, main, uw_img, uw = far_pair(texture, r_true, kappa)
+    plain = cal.estimate_rotation(main_img, main, uw_img, uw, (0.0, 12.0, 0.0))
+    est = cal.refine_per_pair(main_img, main, uw_img, uw, (0.0, 12.0, 0.0), None)  # fits it: none is known
+    assert est.ok and est.uw_distortion_android is not None
+    assert est.uw_distortion_android[0] == pytest.approx(kappa[0], abs=0.005)
+    err = per_axis_error_deg(est.R_main_from_uw, r_true)
+    assert max(abs(err[1]), abs(err[2])) < 0.01, err
+    # Ignoring it, the refinement turns the weak angle to absorb it and loses its inliers: refused, and said so.
+    assert not plain.ok and "distortion" in plain.reason
+    assert est.rms_px < 0.2
+    # A far capture pins it in 2D: with the distortion given as the estimate says, the warp undoes it.
+    calib = cal.calibrate([cal.CalibrationCapture(main_img, main, uw_img, uw, (0.0, 12.0, 0.0), name="sky")],
+                          estimate_offset=False)
+    assert calib.uw_distortion_opencv is not None
+    assert np.all(np.abs(per_axis_error_deg(calib.rotation_main_from_uw, r_true)) < 0.01)
+    again = cal.estimate_rotation(main_img, main, uw_img, uw, (0.0, 12.0, 0.0), calib.rotation_main_from_uw,
+                                  uw_distortion=calib.uw_distortion_opencv, fix_weak=True)
+    assert again.ok and again.rms_px < 0.3 and np.all(np.abs(per_axis_error_deg(again.R_main_from_uw, r_true)) < 0.01)
 
 
 def test_refine_per_pair_keeps_the_weak_angle_of_the_calibration(texture):
