@@ -60,7 +60,7 @@ class MatchResult:
     template_box: Box  # the pixels actually used as the template (clipped, centre-cropped)
     matched_box: Box  # template_box where it was found in the target image
     scale: float  # working scale of the final (sub-pixel) level
-    cross_px: float = 0.0  # offset across the epipolar direction at the match (residual misalignment)
+    cross_px: float = 0.0  # offset across the baseline, along baseline_dir turned +90 deg (misalignment)
 
 
 @dataclass(frozen=True)
@@ -104,15 +104,22 @@ def disparity_range_px(focal_px: float, baseline_mm: float | Sequence[float], de
 
 
 # ---------------------------------------------------------------------------------------------------------
-# Canonical frame: the search runs along canonical +x. A vertical baseline swaps x and y (for coordinates
-# and NCC maps; the pixel crops themselves are never transposed), and a baseline pointing to -x or -y is
-# the sign `sigma`: in canonical coordinates the target lies at x_main - sigma * d.
+# Canonical frame: the search runs along canonical x, the image axis closest to the baseline (for a vertical
+# baseline x and y swap, in coordinates and NCC maps; the pixel crops themselves are never transposed).
+# A candidate displacement v = (a, e) (target - main, canonical px) has disparity d = -v . b and cross
+# offset c = v . n, with b the canonical unit baseline and n = b turned +90 degrees in image axes. For an
+# axis-aligned baseline that is d = -/+a, c = +/-e; a slanted one makes the band a sheared strip.
 
 
 @dataclass(frozen=True)
 class _Frame:
     transpose: bool
-    sigma: float
+    b: tuple[float, float]  # unit baseline, canonical axes
+    n: tuple[float, float]  # unit normal, canonical axes
+
+    @property
+    def sigma(self) -> float:
+        return math.copysign(1.0, self.b[0])
 
     def box(self, box: Box) -> Box:
         x1, y1, x2, y2 = box
@@ -126,22 +133,29 @@ class _Frame:
         h, w = img.shape[:2]
         return (h, w) if self.transpose else (w, h)
 
-    def unit(self, along: float, across: float) -> tuple[float, float]:
-        """A canonical (x, y) vector in image axes."""
-        return (across, along) if self.transpose else (along, across)
+    def to_image(self, a: float, e: float) -> tuple[float, float]:
+        """A canonical vector in image axes."""
+        return (e, a) if self.transpose else (a, e)
+
+    def d_c(self, a, e):
+        """Disparity and cross offset of canonical displacements (scalars or broadcastable arrays)."""
+        return -(a * self.b[0] + e * self.b[1]), a * self.n[0] + e * self.n[1]
+
+    def a_e(self, d: float, c: float) -> tuple[float, float]:
+        """The canonical displacement of disparity d and cross offset c."""
+        return -d * self.b[0] + c * self.n[0], -d * self.b[1] + c * self.n[1]
 
 
 def _frame(baseline_dir: Sequence[float]) -> _Frame:
     bx, by = float(baseline_dir[0]), float(baseline_dir[1])
-    n = math.hypot(bx, by)
-    if n == 0:
-        raise ValueError("baseline_dir must be non-zero")
-    bx, by = bx / n, by / n
-    if abs(by) < 1e-6:
-        return _Frame(False, math.copysign(1.0, bx))
-    if abs(bx) < 1e-6:
-        return _Frame(True, math.copysign(1.0, by))
-    raise ValueError(f"baseline_dir {tuple(baseline_dir)} is not along an image axis; rotate the pair so it is")
+    norm = math.hypot(bx, by)
+    if not norm > 0:
+        raise ValueError("baseline_dir must be a non-zero 2-vector")
+    bx, by = bx / norm, by / norm
+    nx, ny = -by, bx  # +90 degrees in image axes (x right, y down)
+    if abs(bx) >= abs(by):
+        return _Frame(False, (bx, by), (nx, ny))
+    return _Frame(True, (by, bx), (ny, nx))
 
 
 def _crop(img: np.ndarray, x0: int, y0: int, x1: int, y1: int, s: float) -> np.ndarray:
@@ -222,17 +236,15 @@ def _second_peak(profile: np.ndarray, j: int, min_prominence: float, min_sep: in
     return float(best)
 
 
-def _strip_bounds(tx0: int, ty0: int, tw: int, th: int, fr: _Frame, d_lo: float, d_hi: float,
-                  e_lo: float, e_hi: float, pad: float, size: tuple[int, int]) -> tuple[int, int, int, int]:
-    """Canonical target rectangle holding the template at every (d, e) of the given ranges, clipped."""
-    xa = tx0 - fr.sigma * d_lo
-    xb = tx0 - fr.sigma * d_hi
-    x0 = math.floor(min(xa, xb) - pad)
-    x1 = math.ceil(max(xa, xb) + tw + pad)
-    y0 = math.floor(ty0 + e_lo - pad)
-    y1 = math.ceil(ty0 + e_hi + th + pad)
+def _strip_bounds(tx0: int, ty0: int, tw: int, th: int, a_lo: float, a_hi: float, e_lo: float, e_hi: float,
+                  pad: float, size: tuple[int, int]) -> tuple[int, int, int, int]:
+    """Canonical target rectangle holding the template at every displacement of the ranges, clipped."""
     w, h = size
-    return max(0, x0), max(0, y0), min(w, x1), min(h, y1)
+    x0 = max(0, math.floor(tx0 + a_lo - pad))
+    x1 = min(w, math.ceil(tx0 + a_hi + tw + pad))
+    y0 = max(0, math.floor(ty0 + e_lo - pad))
+    y1 = min(h, math.ceil(ty0 + e_hi + th + pad))
+    return x0, y0, x1, y1
 
 
 def _ncc_map(strip: np.ndarray, tmpl: np.ndarray) -> np.ndarray | None:
@@ -266,10 +278,11 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
               **options) -> MatchResult:
     """Match the main-image pixels inside `box` into target_img along -baseline_dir (see module doc).
 
-    baseline_dir: unit 2-vector in image axes, along an image axis ((0, 1) for our vertically stacked phones,
-    (1, 0) for a left/right pair matched from the left image). Disparities are searched in
-    [min_disp_px, max_disp_px] (input px; see disparity_range_px), offsets across it in [-band_px, band_px].
-    scale: working scale of the final level (1.0 full resolution, 0.5 the paper's). options: MatchOptions.
+    baseline_dir: 2-vector in image axes ((0, 1) for our vertically stacked phones, (1, 0) for a left/right
+    pair matched from the left image; VirtualCamera.baseline_dir; any direction works, a slanted one costs a
+    wider strip). Disparities are searched in [min_disp_px, max_disp_px] (input px; see disparity_range_px),
+    offsets across the baseline in [-band_px, band_px]. scale: working scale of the final level (1.0 full
+    resolution, 0.5 the paper's). options: see MatchOptions.
     """
     if max_disp_px is None:
         raise ValueError("max_disp_px is required (see disparity_range_px)")
@@ -307,8 +320,8 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
         template_blur = 0.35 * opt.target_upsample if opt.target_upsample > 1 else 0.0
     size_t = fr.size(target_img)
 
-    def level(s: float, d_lo: float, d_hi: float, e_lo: float, e_hi: float) -> tuple[np.ndarray, tuple | None]:
-        """Template and strip at scale s and their NCC map, or None when the strip misses the image."""
+    def level(s: float, a_lo: float, a_hi: float, e_lo: float, e_hi: float) -> tuple[np.ndarray, tuple | None]:
+        """Template and strip at scale s and their NCC map over canonical displacements a x e (or None)."""
         smooth = opt.smooth_sigma_px * s / s_f
         tblur = math.hypot(smooth, template_blur * s)
         # Crops stay in image axes (no transposed copies); only the small NCC map is turned canonical.
@@ -316,7 +329,7 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
         if fr.transpose:
             ox, oy = oy, ox
         pad = (2.0 + 3.0 * smooth) / s  # the parabola's neighbours and the blur's reach
-        x0, y0, x1, y1 = _strip_bounds(tx0, ty0, tw, th, fr, d_lo, d_hi, e_lo, e_hi, pad, size_t)
+        x0, y0, x1, y1 = _strip_bounds(tx0, ty0, tw, th, a_lo, a_hi, e_lo, e_hi, pad, size_t)
         if x1 <= x0 or y1 <= y0:
             return tmpl, None
         strip = _crop(target_img, *fr.rect(x0, y0, x1, y1), s)
@@ -327,81 +340,79 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
             return tmpl, None
         if fr.transpose:
             ncc = ncc.T
-        # Map column j -> displacement dx = x0 - ox + j / s (target - main), disparity -sigma * dx.
-        d = -fr.sigma * (x0 - ox + np.arange(ncc.shape[1]) / s)
+        # Map entry (i, j) is the displacement a = x0 - ox + j / s, e = y0 - oy + i / s (target - main).
+        a = x0 - ox + np.arange(ncc.shape[1]) / s
         e = y0 - oy + np.arange(ncc.shape[0]) / s
-        return tmpl, (ncc, d, e, s, strip)
+        return tmpl, (ncc, a, e, s, strip)
+
+    def valid(a: np.ndarray, e: np.ndarray, tol: float) -> np.ndarray:
+        d, c = fr.d_c(a[None, :], e[:, None])
+        return (d >= min_disp_px - tol) & (d <= max_disp_px + tol) & (np.abs(c) <= band_px + tol)
 
     # --- search level: the whole disparity range, to find the peak and judge ambiguity ----------------
-    tmpl_c, lv = level(s_c, min_disp_px, max_disp_px, -band_px, band_px)
+    corners = [fr.a_e(d, c) for d in (min_disp_px, max_disp_px) for c in (-band_px, band_px)]
+    a_lo, a_hi = min(v[0] for v in corners), max(v[0] for v in corners)
+    e_lo, e_hi = min(v[1] for v in corners), max(v[1] for v in corners)
+    tmpl_c, lv = level(s_c, a_lo, a_hi, e_lo, e_hi)
     if float(tmpl_c.std()) < opt.min_template_std:
         return fail("textureless", s=s_f)
     if lv is None:
         return fail("out of range", s=s_f)
-    ncc_c, d_cols, e_rows, _, strip_c = lv
-    tol = 0.5 / s_c
-    col_ok = (d_cols >= min_disp_px - tol) & (d_cols <= max_disp_px + tol)
-    row_ok = np.abs(e_rows) <= band_px + tol
-    if not col_ok.any() or not row_ok.any():
+    ncc_c, a_c, e_c, _, _ = lv
+    masked = np.where(valid(a_c, e_c, 0.5 / s_c), ncc_c, -2.0)
+    cols = np.flatnonzero((masked > -2.0).any(axis=0))
+    if cols.size == 0:
         return fail("out of range", s=s_f)
-    # Columns in increasing disparity order, so "edge of the range" is the first or last entry.
-    cols_idx = np.flatnonzero(col_ok)
-    cols_idx = cols_idx[np.argsort(d_cols[cols_idx])]
-    rows_idx = np.flatnonzero(row_ok)
-    sub = ncc_c[rows_idx][:, cols_idx]
-    profile = sub.max(axis=0)
+    if fr.sigma > 0:  # disparity falls as a grows: order the columns by increasing disparity
+        cols = cols[::-1]
+    profile = masked[:, cols].max(axis=0)
     j = int(np.argmax(profile))
     best_c = float(profile[j])
     second = _second_peak(profile, j, opt.min_prominence, min_sep=2)
     plateau_px = (_plateau(profile, j, opt.flat_drop) - 1) / s_c
-    ir = int(np.argmax(sub[:, j]))
-    jc, ic = int(cols_idx[j]), int(rows_idx[ir])
-    d_c, e_c = float(d_cols[jc]), float(e_rows[ic])
-    at_edge = (j == 0 and min_disp_px > 0) or j == len(profile) - 1
-    if len(profile) > 2 and at_edge:
-        return fail("out of range", d_c, best_c, second, cross=e_c, s=s_c)
+    jc = int(cols[j])
+    ic = int(np.argmax(masked[:, jc]))
+    # The coarse parabola's vertex, where the refinement starts.
+    off_a, _ = _peak_1d(masked[ic], jc)
+    off_e, _ = _peak_1d(masked[:, jc], ic)
+    a0, e0 = float(a_c[jc]) + off_a / s_c, float(e_c[ic]) + off_e / s_c
+    d0, c0 = fr.d_c(a0, e0)
+    if len(profile) > 2 and ((j == 0 and min_disp_px > 0) or j == len(profile) - 1):
+        return fail("out of range", d0, best_c, second, cross=c0, s=s_c)
 
-    # --- refinement level: a few px around the coarse peak, then the sub-pixel estimate -------------
+    # --- refinement level: a few px around the coarse vertex, then the sub-pixel estimate -----------
     if s_f == s_c:
-        ncc, d_cols, e_rows, s, strip = lv
+        ncc, a_f, e_f, s, strip = lv
         tmpl, i0, j0 = tmpl_c, ic, jc
     else:
-        # Start from the coarse parabola's vertex; +-1 coarse px around it is ample.
-        off_d, _ = _peak_1d(profile, j)
-        off_e, _ = _peak_1d(sub[:, j], ir)
-        d_c += off_d / s_c  # the profile runs in increasing disparity, one coarse px per sample
-        e_c += off_e / s_c
         r = 1.0 / s_c + 1.0 / s_f
-        tmpl, lv = level(s_f, d_c - r, d_c + r, max(-band_px, e_c - r), min(band_px, e_c + r))
+        tmpl, lv = level(s_f, a0 - r, a0 + r, max(e_lo, e0 - r), min(e_hi, e0 + r))
         if lv is None:
-            return fail("out of range", d_c, best_c, second, cross=e_c, s=s_c)
-        ncc, d_cols, e_rows, s, strip = lv
-        t = 0.5 / s_f
-        inside = ((np.abs(e_rows)[:, None] <= band_px + t) & (d_cols[None, :] >= min_disp_px - t)
-                  & (d_cols[None, :] <= max_disp_px + t))
-        i0, j0 = np.unravel_index(int(np.argmax(np.where(inside, ncc, -2.0))), ncc.shape)
+            return fail("out of range", d0, best_c, second, cross=c0, s=s_c)
+        ncc, a_f, e_f, s, strip = lv
+        fine = np.where(valid(a_f, e_f, 0.5 / s_f), ncc, -2.0)
+        i0, j0 = np.unravel_index(int(np.argmax(fine)), fine.shape)
 
     score = float(ncc[i0, j0])
     dj, sharp = _peak_1d(ncc[i0], j0)
     di, _ = _peak_1d(ncc[:, j0], i0)
     if opt.subpixel == "iterative" and sharp > 0:
-        if fr.transpose:  # strip and template are in image axes: along is their y
+        if fr.transpose:  # strip and template are in image axes: canonical x is their y
             di, dj, score = _refine_iterative(strip, tmpl, int(i0), int(j0), di, dj, opt.subpixel_iters)
         else:
             dj, di, score = _refine_iterative(strip, tmpl, int(j0), int(i0), dj, di, opt.subpixel_iters)
-    d = float(d_cols[0] - fr.sigma * (j0 + dj) / s)
-    e = float(e_rows[0] + (i0 + di) / s)
+    d, c = fr.d_c(float(a_f[0]) + (j0 + dj) / s, float(e_f[0]) + (i0 + di) / s)
     sharp_1 = 0.5 * sharp  # NCC drop one working px from the vertex, of the fitted parabola
 
     if sharp_1 < opt.min_sharpness or plateau_px > opt.max_plateau_px:
-        return fail("flat", d, score, second, sharp_1, e, s)
+        return fail("flat", d, score, second, sharp_1, c, s)
     if score < opt.min_score:
-        return fail("low score", d, score, second, sharp_1, e, s)
+        return fail("low score", d, score, second, sharp_1, c, s)
     if second > best_c - opt.ambiguity_margin or (1.0 - second) < opt.ambiguity_ratio * (1.0 - best_c):
-        return fail("ambiguous", d, score, second, sharp_1, e, s)
+        return fail("ambiguous", d, score, second, sharp_1, c, s)
     if d < min_disp_px - 1.0 / s or d > max_disp_px + 1.0 / s:
-        return fail("out of range", d, score, second, sharp_1, e, s)
-    return MatchResult(d, score, second, sharp_1, True, None, used_box, _shift(used_box, fr, d, e), s, e)
+        return fail("out of range", d, score, second, sharp_1, c, s)
+    return MatchResult(d, score, second, sharp_1, True, None, used_box, _shift(used_box, fr, d, c), s, c)
 
 
 def _plateau(profile: np.ndarray, j: int, drop: float) -> int:
@@ -475,11 +486,11 @@ def _unbox(fr: _Frame, x0: float, y0: float, x1: float, y1: float) -> Box:
     return (float(x0), float(y0), float(x1), float(y1))
 
 
-def _shift(b: Box, fr: _Frame, d: float | None, e: float) -> Box:
-    """b moved to where the target shows it: -d along the baseline, e across it."""
+def _shift(b: Box, fr: _Frame, d: float | None, c: float) -> Box:
+    """b moved to where the target shows it: -d along the baseline, c across it."""
     if d is None:
         return b
-    ux, uy = fr.unit(-fr.sigma * d, e)
+    ux, uy = fr.to_image(*fr.a_e(d, c))
     return (b[0] + ux, b[1] + uy, b[2] + ux, b[3] + uy)
 
 

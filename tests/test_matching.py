@@ -195,6 +195,30 @@ def test_matched_box_and_disparity_agree():
         assert abs(r.disparity_px - 11.5) < 0.05 and abs(r.cross_px) < 0.05
 
 
+@pytest.mark.parametrize("direction", [(0.6, 0.8), (-0.8, 0.6)])
+def test_slanted_baseline(direction):
+    """A baseline off the image axes (a phone whose modules sit diagonally): search along it."""
+    rng = np.random.default_rng(11)
+    h, w, pad = 200, 240, 40
+    hi = rng.random(((h + 2 * pad) * UP // 6, (w + 2 * pad) * UP // 6)).astype(np.float32)
+    hi = cv2.resize(hi, ((w + 2 * pad) * UP, (h + 2 * pad) * UP), interpolation=cv2.INTER_CUBIC)
+    hi = cv2.GaussianBlur(hi, (0, 0), 1.2 * UP)
+
+    def view(ox: int, oy: int) -> np.ndarray:
+        x0, y0 = pad * UP + ox, pad * UP + oy
+        a = cv2.resize(hi[y0:y0 + h * UP, x0:x0 + w * UP], None, fx=1 / UP, fy=1 / UP,
+                       interpolation=cv2.INTER_AREA)
+        return np.clip((a - 0.5) * 400 + 128, 0, 255).astype(np.uint8)
+
+    main = view(0, 0)
+    for m in (17, 19, 22):  # d = 5 m / UP, so both components are whole fine px
+        d = 5 * m / UP
+        fx, fy = round(direction[0] * 5 * m), round(direction[1] * 5 * m)
+        target = view(fx, fy)  # content at p in main sits at p - d * direction in target
+        r = match_box(main, target, (90, 70, 138, 118), direction, 2, 30)
+        assert r.ok and abs(r.disparity_px - d) < 0.05 and abs(r.cross_px) < 0.05, (m, r)
+
+
 def test_disparity_range_px():
     lo, hi = disparity_range_px(5000.0, 12.0)
     assert (lo, hi) == pytest.approx((6.0, 120.0))
@@ -208,7 +232,7 @@ def test_bad_arguments():
     with pytest.raises(TypeError):
         match_box(a, b, (10, 10, 50, 50), (1.0, 0.0), 0, 20, no_such_option=1)
     with pytest.raises(ValueError):
-        match_box(a, b, (10, 10, 50, 50), (0.6, 0.8), 0, 20)
+        match_box(a, b, (10, 10, 50, 50), (0.0, 0.0), 0, 20)
     with pytest.raises(ValueError):
         match_box(a, b, (10, 10, 50, 50), (1.0, 0.0))
     assert MatchOptions.from_kwargs({"min_score": 0.7}).min_score == 0.7
