@@ -320,7 +320,8 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
         template_blur = 0.35 * opt.target_upsample if opt.target_upsample > 1 else 0.0
     size_t = fr.size(target_img)
 
-    def level(s: float, a_lo: float, a_hi: float, e_lo: float, e_hi: float) -> tuple[np.ndarray, tuple | None]:
+    def level(s: float, a_lo: float, a_hi: float, e_lo: float,
+              e_hi: float) -> tuple[np.ndarray, tuple | None]:
         """Template and strip at scale s and their NCC map over canonical displacements a x e (or None)."""
         smooth = opt.smooth_sigma_px * s / s_f
         tblur = math.hypot(smooth, template_blur * s)
@@ -461,7 +462,8 @@ def _refine_iterative(strip: np.ndarray, tmpl: np.ndarray, j0: int, i0: int, dj:
             return -1.0
         sub = strip[iy - 1:iy + th + 2, ix - 1:ix + tw + 2]
         kx, ky = _keys_weights(j0 + x - ix), _keys_weights(i0 + y - iy)
-        win = cv2.sepFilter2D(sub, cv2.CV_32F, kx, ky, anchor=(0, 0), borderType=cv2.BORDER_REPLICATE)[:th, :tw]
+        win = cv2.sepFilter2D(sub, cv2.CV_32F, kx, ky, anchor=(0, 0),
+                              borderType=cv2.BORDER_REPLICATE)[:th, :tw]
         # tz has zero mean and unit norm, so sum(tz * w) / |w - mean(w)| is the NCC.
         num = float(np.einsum("ij,ij->", win, tz))
         std = float(cv2.meanStdDev(win)[1][0, 0])
