@@ -208,8 +208,8 @@ class Bench:
         drop = (fp32["map50"] - i8["map50"]) * 100.0
         from applepheno.bench.quantize import record_accuracy
 
-        offered = record_accuracy(q["sidecar"], fp32["map50"], i8["map50"], f"{data}:{split}")
-        offered = offered and not m.random_weights
+        offered = record_accuracy(q["sidecar"], fp32["map50"], i8["map50"], f"{data}:{split}",
+                                  random_weights=m.random_weights)
         return {**q, "accuracy": {"fp32": fp32, "int8": i8, "drop_points": round(drop, 3), "data": f"{data} ({split})",
                                   "offered": offered, "random_weights": m.random_weights}}
 

@@ -116,14 +116,18 @@ def quantize_detector(sidecar_yaml: str | Path, calib_images: list[str | Path], 
 
 
 def record_accuracy(int8_sidecar: str | Path, map50_fp32: float | None, map50_int8: float | None,
-                    split: str, max_drop_points: float = 1.0) -> bool:
-    """Write the mAP comparison into the int8 sidecar; True when int8 may be offered (within max_drop_points)."""
+                    split: str, max_drop_points: float = 1.0, random_weights: bool = False) -> bool:
+    """Write the mAP comparison into the int8 sidecar; True when int8 may be offered (within max_drop_points).
+
+    Never offered for random weights: both mAPs are ~0 and their difference proves nothing.
+    """
     path = Path(int8_sidecar)
     meta = yaml.safe_load(path.read_text())
-    ok = (map50_fp32 is not None and map50_int8 is not None
+    ok = (map50_fp32 is not None and map50_int8 is not None and not random_weights
           and (map50_fp32 - map50_int8) * 100.0 <= max_drop_points)
     meta["accuracy"] = {"split": split, "map50_fp32": map50_fp32, "map50_int8": map50_int8,
-                        "max_drop_points": max_drop_points, "offered": bool(ok)}
+                        "max_drop_points": max_drop_points, "random_weights": bool(random_weights),
+                        "offered": bool(ok)}
     path.write_text(yaml.safe_dump(meta, sort_keys=False, default_flow_style=None, width=120))
     return bool(ok)
 

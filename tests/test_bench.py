@@ -137,6 +137,8 @@ def _images(folder, n, seed):
 def test_int8_quantizer_tracks_fp32_on_a_tiny_net(tmp_path):
     from applepheno.bench.quantize import quantize_detector, record_accuracy
     from applepheno.device.detect import load_detector, preprocess
+    from applepheno.device.detect_int8 import int8_verdict, load_int8_detector
+    from applepheno.errors import UserError
 
     side = _tiny_detector(tmp_path)
     q_side = quantize_detector(side, _images(tmp_path / "calib", 12, 1), tmp_path / "int8")
@@ -152,9 +154,17 @@ def test_int8_quantizer_tracks_fp32_on_a_tiny_net(tmp_path):
         a, b = fp32.run(chw)[0].ravel(), int8.run(chw)[0].ravel()
         assert np.corrcoef(a, b)[0, 1] > 0.98
         assert not np.array_equal(a, b)  # it really is a different (quantized) model
+    with pytest.raises(UserError, match="no accuracy check"):
+        load_int8_detector(q_side)
     assert record_accuracy(q_side, 0.80, 0.795, "val") is True
+    assert int8_verdict(q_side)[0] is True
+    assert load_int8_detector(q_side, threads=1).backend == "onnxruntime"
     assert record_accuracy(q_side, 0.80, 0.785, "val") is False
     assert yaml.safe_load(q_side.read_text())["accuracy"]["offered"] is False
+    with pytest.raises(UserError, match="loses 1.50"):
+        load_int8_detector(q_side)
+    assert record_accuracy(q_side, 0.0, 0.0, "val", random_weights=True) is False
+    assert int8_verdict(side)[0] is False  # the fp32 sidecar is no int8 model
 
 
 # ---------------------------------------------------------------------------------------------- mAP inputs
