@@ -192,17 +192,13 @@ class Bench:
                 "(the device default), vulkan off", "model": self.model_info()}
 
     def int8_accuracy(self) -> dict:
-        from applepheno.bench.detector_map import detector_map50, split_images
+        from applepheno.bench.detector_map import detector_map50
 
         q = self.int8()
         m = self.models[q["size"]]
         data, split = self.args.val_data, "val"
-        if not data.is_file():  # no training set here: a fresh simulator set the model has never seen
-            data = _sim_images(self.cache, "val", 40, VAL_SEED) / "data.yaml"
-            try:
-                split_images(data, "val")
-            except UserError:
-                split = "train"
+        if not data.is_file():  # no training set here: all of a fresh simulator set (seed unused in training)
+            data, split = _sim_images(self.cache, "val", 40, VAL_SEED) / "data.yaml", "train+val"
         fp32 = detector_map50(m.ours, "onnxruntime", data, split, self.args.threads, self.s.map_limit)
         i8 = detector_map50(q["sidecar"], "onnxruntime", data, split, self.args.threads, self.s.map_limit)
         drop = (fp32["map50"] - i8["map50"]) * 100.0

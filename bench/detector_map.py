@@ -19,17 +19,22 @@ VAL_CONF, VAL_IOU = 0.001, 0.6
 
 
 def split_images(data_yaml: str | Path, split: str = "val") -> list[Path]:
-    """Image files of a split named in an Ultralytics data.yaml (a folder, a list file, or a list of either)."""
+    """Image files of a split named in an Ultralytics data.yaml (a folder, a list file, or a list of either).
+
+    `split` may join several with '+', e.g. "train+val" for a fresh set no model was trained on.
+    """
     data_yaml = Path(data_yaml)
     if not data_yaml.is_file():
         raise UserError(f"{data_yaml}: dataset YAML not found")
     cfg = yaml.safe_load(data_yaml.read_text()) or {}
-    if split not in cfg:
-        raise UserError(f"{data_yaml}: no '{split}' split")
     root = Path(cfg.get("path") or data_yaml.parent)
     if not root.is_absolute():
         root = (data_yaml.parent / root).resolve()
-    entries = cfg[split] if isinstance(cfg[split], list) else [cfg[split]]
+    entries = []
+    for name in split.split("+"):
+        if name not in cfg:
+            raise UserError(f"{data_yaml}: no '{name}' split")
+        entries += cfg[name] if isinstance(cfg[name], list) else [cfg[name]]
     files: list[Path] = []
     for e in entries:
         p = root / e

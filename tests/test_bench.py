@@ -179,6 +179,21 @@ def test_labels_scale_to_pixels(tmp_path):
     assert read_labels(tmp_path / "missing.txt", 10, 10).shape == (0, 5)
 
 
+def test_split_images_joins_splits(tmp_path):
+    from applepheno.bench.detector_map import split_images
+    from applepheno.errors import UserError
+
+    for split, n in (("train", 3), ("val", 2)):
+        _images(tmp_path / "ds" / "images" / split, n, 0)
+    data = tmp_path / "ds" / "data.yaml"
+    data.write_text(yaml.safe_dump({"path": str(tmp_path / "ds"), "train": "images/train", "val": "images/val"}))
+    assert len(split_images(data, "val")) == 2
+    both = split_images(data, "train+val")
+    assert len(both) == 5 and len(set(both)) == 5
+    with pytest.raises(UserError, match="no 'test' split"):
+        split_images(data, "test")
+
+
 # ---------------------------------------------------------------------------------------------- whole tree
 def test_truth_boxes_land_where_the_pipeline_maps_them_back(tmp_path):
     truth = {"camera": {"main": {"width_px": 4000}},
