@@ -21,6 +21,7 @@ from applepheno.errors import UserError
 
 REPO = Path(__file__).resolve().parents[1]
 SECTIONS = ("floor", "detect", "int8", "decode", "tree", "sim", "accuracy")
+TIMED = ("floor", "detect", "decode", "tree", "sim")  # sections whose figures a busy machine distorts
 SIZES = [(640, 640), (640, 480)]  # (H, W); 640x480 is the photos' portrait 3:4
 INT8_SIZE = (640, 480)
 CALIB_SEED, VAL_SEED, PAIR_SEED = 9001, 9002, 1
@@ -240,18 +241,19 @@ class Bench:
                 if m.random_weights else "the detector's"}
 
     def sim(self) -> dict:
-        try:
-            import applepheno.bench.sim_speed  # noqa: F401 - written by the simulator's engineers
-        except ImportError:
-            return {"not_run": "bench/sim_speed.py (measure_sim_speed) not present yet"}
+        import importlib.util
+
         from applepheno.bench.harness import run_isolated
+
+        if importlib.util.find_spec("applepheno.bench.sim_speed") is None:  # the simulator engineers' file
+            return {"not_run": "bench/sim_speed.py (measure_sim_speed) not present"}
 
         iso = run_isolated("applepheno.bench.sim_speed:measure_sim_speed", {"repeats": self.s.sim_repeats},
                            threads=1)
         return {"result": iso.result, "peak_rss_mib": iso.peak_rss_mib, "threads": 1}
 
     def accuracy(self) -> dict:
-        from applepheno.device.evaluate import Errors, evaluate, format_table3
+        from applepheno.device.evaluate import PHENOTYPES, Errors, evaluate, format_table3, report_json
 
         csv = self.args.accuracy_csv
         if not csv.is_file():
@@ -268,7 +270,12 @@ class Bench:
             raw = json.loads(js.read_text())
             report = {**raw, "table": {k: Errors(**v) for k, v in raw["table"].items()}}
             source = str(js)
-        return {"table3": format_table3(report), "source": source, "trees": report["trees"]}
+        made = datetime.fromtimestamp(csv.stat().st_mtime, timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+        js = report_json(report)
+        return {"table3": format_table3(report), "source": f"{source} (results written {made})",
+                "trees": report["trees"], "phenotypes": [[k, title] for k, title in PHENOTYPES],
+                "ours": js["table"], "paper": js["paper_table3"],
+                "fruit_recall": report.get("fruit_recall"), "fruit_precision": report.get("fruit_precision")}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -304,8 +311,8 @@ def run(args: argparse.Namespace) -> int:
                     traceback.print_exc()
                 sec = {"not_run": f"failed: {exc}"}
         sec["meta"] = {"command": command, "generated_utc": _now(), "wall_s": round(time.perf_counter() - t0, 1),
-                       "other_load_cores": round(load.cores, 2), "note": load_note(load.cores, cores),
-                       "quick": bool(args.quick)}
+                       "other_load_cores": round(load.cores, 2), "quick": bool(args.quick),
+                       "note": load_note(load.cores, cores) if name in TIMED else None}
         results[name] = sec
     if b._models is not None:
         results["model"] = b.model_info()

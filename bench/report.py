@@ -210,8 +210,17 @@ def markdown(results: dict) -> str:
 
     ac = results.get("accuracy")
     if _section_head(lines, "Accuracy (paper Table 3 layout)", ac):
-        lines.append(f"from {ac['source']}")
-        lines += ["", "```", ac["table3"], "```"]
+        lines.append(f"from {ac['source']}; {ac['trees']} trees")
+        lines.append("")
+        phen = ac.get("phenotypes") or []
+        rows = []
+        for metric, key, unit in (("MAPE", "mape_pct", "%"), ("MAE", "mae_mm", "mm"), ("RMSE", "rmse_mm", "mm")):
+            rows.append([f"{metric} ({unit}) ours"] + [_f(ac["ours"][k][key], 2) for k, _ in phen])
+            rows.append([f"{metric} ({unit}) paper"] + [_f(ac["paper"][k][key], 2) for k, _ in phen])
+        rows.append(["n"] + [str(ac["ours"][k]["n"]) for k, _ in phen])
+        lines += _table([""] + [title for _, title in phen], rows)
+        if ac.get("fruit_recall") is not None:
+            lines += ["", f"fruit recall {_f(ac['fruit_recall'], 3)}, precision {_f(ac.get('fruit_precision'), 3)}"]
     lines.append("")
     return "\n".join(lines)
 
