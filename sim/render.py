@@ -21,7 +21,7 @@ import numpy as np
 
 from applepheno.sim import textures as tx
 from applepheno.sim.cameras import ViewCamera
-from applepheno.sim.scene import ROW_SPACING_MM, Fruit, Leaves, Scene, Tube, perpendicular_basis
+from applepheno.sim.scene import ROW_SPACING_MM, Fruit, Leaves, Scene, Tube, cross3, perpendicular_basis
 
 NEAR_MM = 100.0
 FAR_MM = 1e9
@@ -80,8 +80,11 @@ def _ray_grid(cam: ViewCamera, x0: int, x1: int, y0: int, y1: int, dtype=np.floa
 def background_step(cam: ViewCamera) -> int:
     """Sampling step of the background pass: sky, hedge and the ground's coarse layers are smooth, so big
     photos compute them on a coarser grid (geometry exact at each sample) and interpolate; the ground's
-    fine texture is then added at full resolution."""
-    return 4 if cam.width_px > 5000 else 2 if cam.width_px > 2000 else 1
+    fine texture is then added at full resolution. The ultra-wide always samples every pixel: it is the
+    coarser camera of the pair, and stereo matching (upsampled to the working focal) sees its every pixel."""
+    if cam.name == "ultrawide":
+        return 1
+    return 4 if cam.width_px > 5000 else 2 if cam.width_px > 400 else 1
 
 
 def _coarse_camera(cam: ViewCamera, step: int) -> ViewCamera:
@@ -300,7 +303,7 @@ def draw_tube_chunk(scene: Scene, cam: ViewCamera, frame: Frame, tube: Tube, s_l
         return
     r_mid = float(tube.radius_mm(0.5 * (s_lo + s_hi)))
     z_mid = float(cam.to_cam(tube.point(0.5 * (s_lo + s_hi)))[2])
-    if 2.0 * r_mid * cam.focal_px / z_mid < LOD_PX:
+    if 2.0 * r_mid * cam.focal_px / z_mid < LOD_PX:  # a thin end of a long tube
         _draw_tube_quad(cam, frame, tube, s_lo, s_hi, light)
         return
     x0, y0, x1, y1 = box
@@ -384,20 +387,26 @@ def draw_tube_chunk(scene: Scene, cam: ViewCamera, frame: Frame, tube: Tube, s_l
 
 def _draw_tube_quad(cam: ViewCamera, frame: Frame, tube: Tube, s_lo: float, s_hi: float, light: CamLight) -> None:
     p0, p1 = cam.to_cam(tube.point(s_lo)), cam.to_cam(tube.point(s_hi))
-    q0, q1 = cam.project(p0), cam.project(p1)
-    d = q1 - q0
-    n = np.hypot(*d)
-    perp = np.array([-d[1], d[0]]) / n if n > 1e-9 else np.array([1.0, 0.0])
-    h0 = max(0.5, float(tube.radius_mm(s_lo)) * cam.focal_px / p0[2])
-    h1 = max(0.5, float(tube.radius_mm(s_hi)) * cam.focal_px / p1[2])
-    poly = np.array([q0 + perp * h0, q1 + perp * h1, q1 - perp * h1, q0 - perp * h0])
-    pts = np.round(poly * (1 << SUBPIX)).astype(np.int32)
+    f = cam.focal_px
+    q0x, q0y = f * p0[0] / p0[2] + cam.cx_px, f * p0[1] / p0[2] + cam.cy_px
+    q1x, q1y = f * p1[0] / p1[2] + cam.cx_px, f * p1[1] / p1[2] + cam.cy_px
+    dx, dy = q1x - q0x, q1y - q0y
+    n = math.hypot(dx, dy)
+    px, py = (-dy / n, dx / n) if n > 1e-9 else (1.0, 0.0)
+    h0 = max(0.5, float(tube.radius_mm(s_lo)) * f / p0[2])
+    h1 = max(0.5, float(tube.radius_mm(s_hi)) * f / p1[2])
+    k = float(1 << SUBPIX)
+    pts = np.array([[q0x + px * h0, q0y + py * h0], [q1x + px * h1, q1y + py * h1],
+                    [q1x - px * h1, q1y - py * h1], [q0x - px * h0, q0y - py * h0]]) * k
+    pts = (pts + 0.5).astype(np.int32)
+    # Normal: the axis direction's perpendicular that faces the camera.
     e = cam.dir_to_cam(tube.axis)
-    side = np.cross(e, np.array([0.0, 0.0, -1.0]))
-    nrm = np.cross(side, e)
-    nrm = nrm / (np.linalg.norm(nrm) + 1e-9)
-    shade = float(lambert(*(np.array(v) for v in nrm), light))
-    col = tuple(float(np.clip(tube.color[k] * 0.8 * shade * light.tint[k] * 255.0, 0, 255)) for k in range(3))
+    side = cross3(e, np.array([0.0, 0.0, -1.0]))
+    nrm = cross3(side, e)
+    nrm = nrm / (math.sqrt(float(nrm @ nrm)) + 1e-9)
+    up, sun = light.up, light.sun
+    shade = light.ambient * (0.62 + 0.38 * float(nrm @ up)) + light.sun_strength * max(float(nrm @ sun), 0.0)
+    col = tuple(min(255.0, max(0.0, float(tube.color[k] * 0.8 * shade * light.tint[k] * 255.0))) for k in range(3))
     cv2.fillConvexPoly(frame.rgb, pts, col, cv2.LINE_8, SUBPIX)
     cv2.fillConvexPoly(frame.ids, pts, int(tube.obj_id), cv2.LINE_8, SUBPIX)
     cv2.fillConvexPoly(frame.depth, pts, float(0.5 * (p0[2] + p1[2])), cv2.LINE_8, SUBPIX)
@@ -465,6 +474,32 @@ def fruit_silhouette_px(fruit: Fruit, cam: ViewCamera) -> int:
     return int(np.count_nonzero(disc > 0))
 
 
+SMALL_FRUIT_PX = 10.0  # fruit smaller than this in the image get exact silhouettes but simple shading
+
+
+def _fill_small_fruit(frame: Frame, fruit: Fruit, light: CamLight, box, hit: np.ndarray, z: float,
+                      cam: ViewCamera) -> None:
+    """A few pixels wide: texture would not show; shade lit side to dark side with one gradient."""
+    x0, y0, x1, y1 = box
+    dpatch = frame.depth[y0:y1, x0:x1]
+    m = hit & (z < dpatch)
+    if not m.any():
+        return
+    h, w = m.shape
+    # Normal of a sphere seen from the front, per pixel of the box (the box is the sphere's box).
+    gx = (np.arange(w, dtype=np.float32) - (w - 1) / 2) / max(w / 2, 1)
+    gy = (np.arange(h, dtype=np.float32) - (h - 1) / 2) / max(h / 2, 1)
+    nx, ny = gx[None, :], gy[:, None]
+    nz = -np.sqrt(np.clip(1.0 - nx * nx - ny * ny, 0.05, 1.0))
+    shade = lambert(nx, ny, nz, light)
+    blush = min(1.0, max(0.0, fruit.blush_amount * 1.7 - 0.45))
+    base = fruit.base_color + (fruit.blush_color - fruit.base_color) * blush
+    col = np.clip(shade[..., None] * (base * light.tint * 255.0)[None, None, :], 0, 255).astype(np.uint8)
+    frame.rgb[y0:y1, x0:x1][m] = col[m]
+    frame.ids[y0:y1, x0:x1][m] = fruit.obj_id
+    dpatch[m] = z
+
+
 def draw_fruit(scene: Scene, cam: ViewCamera, frame: Frame, fruit: Fruit, light: CamLight) -> None:
     c = fruit_center_cam(fruit, cam)
     if c[2] < NEAR_MM:
@@ -483,6 +518,9 @@ def draw_fruit(scene: Scene, cam: ViewCamera, frame: Frame, fruit: Fruit, light:
     n_hit = int(np.count_nonzero(hit))
     frame.silhouette_px[fruit.obj_id] = n_hit if inside else fruit_silhouette_px(fruit, cam)
     if not n_hit:
+        return
+    if sbox[2] - sbox[0] < SMALL_FRUIT_PX:
+        _fill_small_fruit(frame, fruit, light, box, hit, float(c[2]), cam)
         return
     iy, ix = np.nonzero(hit)
     dd_h = dd[iy, ix].astype(np.float64)
@@ -585,13 +623,15 @@ def leaf_draw_items(leaves: Leaves, cam: ViewCamera, light: CamLight):
     col = np.clip(col * 255.0, 0, 255)
     pts = np.round(px[idx] * (1 << SUBPIX)).astype(np.int32)
     size = np.maximum(x_hi - x_lo, y_hi - y_lo)[idx]
+    cols = col.tolist()
+    zs = z[idx].tolist()
     items = []
     for j in range(len(idx)):
         vein = None
         if size[j] > 40:
             # Midrib from the base vertex to the tip vertex, a little lighter.
             vein = (pts[j, LEAF_OUTLINE // 2], pts[j, 0], max(1, int(size[j] / 60)))
-        items.append((float(z[idx[j]]), pts[j], tuple(float(v) for v in col[j]), vein))
+        items.append((zs[j], pts[j], cols[j], vein))
     return items
 
 
@@ -642,10 +682,17 @@ def render(scene: Scene, cam: ViewCamera, chunk_mm: float = 250.0) -> Frame:
     ops: list[tuple[float, int, str, object]] = []
     for tube in scene.all_tubes():
         # Long tubes (trunk, posts) in chunks, so each chunk's box stays tight around it.
+        # A tube thin in the image is one flat quad: chunking it would only cost Python calls.
+        ends = cam.to_cam(np.stack([tube.p0, tube.point(tube.length_mm)]))
+        r_max = float(tube.r_knots.max())
+        if ends[0, 2] > NEAR_MM and ends[1, 2] > NEAR_MM \
+                and 2.0 * r_max * cam.focal_px / min(ends[0, 2], ends[1, 2]) < LOD_PX:
+            if _in_view(cam, ends[0], ends[1], r_max):
+                ops.append((0.5 * float(ends[0, 2] + ends[1, 2]), len(ops), "quad", (tube, 0.0, tube.length_mm)))
+            continue
         n = max(1, int(math.ceil(tube.length_mm / (chunk_mm if tube.kind != "branch" else 100.0))))
         edges = np.linspace(0.0, tube.length_mm, n + 1)
         ends = cam.to_cam(tube.p0[None, :] + edges[:, None] * tube.axis[None, :])
-        r_max = float(tube.r_knots.max())
         for j in range(n):
             a, b = ends[j], ends[j + 1]
             if a[2] < NEAR_MM or b[2] < NEAR_MM or not _in_view(cam, a, b, r_max):
@@ -673,7 +720,6 @@ def render(scene: Scene, cam: ViewCamera, chunk_mm: float = 250.0) -> Frame:
             pts, col, vein, oid = payload
             cv2.fillConvexPoly(rgb, pts, col, cv2.LINE_8, SUBPIX)
             cv2.fillConvexPoly(ids, pts, oid, cv2.LINE_8, SUBPIX)
-            cv2.fillConvexPoly(depth, pts, z, cv2.LINE_8, SUBPIX)
             if vein is not None:
                 a, b, th = vein
                 cv2.line(rgb, tuple(int(v) for v in a), tuple(int(v) for v in b),
@@ -683,6 +729,9 @@ def render(scene: Scene, cam: ViewCamera, chunk_mm: float = 250.0) -> Frame:
         elif kind == "tube":
             tube, s_lo, s_hi = payload
             draw_tube_chunk(scene, cam, frame, tube, s_lo, s_hi, light)
+        elif kind == "quad":
+            tube, s_lo, s_hi = payload
+            _draw_tube_quad(cam, frame, tube, s_lo, s_hi, light)
         elif kind == "wire":
             q, col, thick = payload
             a, b = tuple(int(v) for v in q[0]), tuple(int(v) for v in q[1])

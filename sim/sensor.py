@@ -81,8 +81,12 @@ def add_noise(rgb: np.ndarray, sigma: float, seed: int, tile_px: int = 1031) -> 
     if sigma <= 0:
         return rgb
     rng = np.random.default_rng(int(seed))
-    tile = np.round(rng.normal(0.0, sigma, (tile_px, tile_px, 3))).astype(np.int16)
     h, w = rgb.shape[:2]
+    if h * w <= tile_px * tile_px:
+        # Small photos: draw the noise for every pixel directly.
+        noise = np.rint(rng.standard_normal(rgb.shape, dtype=np.float32) * np.float32(sigma)).astype(np.int16)
+        return cv2.add(rgb, noise, dtype=cv2.CV_8U)
+    tile = np.rint(rng.standard_normal((tile_px, tile_px, 3), dtype=np.float32) * np.float32(sigma)).astype(np.int16)
     ox, oy = (int(v) for v in rng.integers(0, tile_px, 2))
     reps_x = -(-(w + ox) // tile_px)
     band = np.tile(tile, (1, reps_x, 1))[:, ox:ox + w]

@@ -130,7 +130,7 @@ def test_virtual_focal_pair_has_the_baseline_disparity() -> None:
     assert -shift == pytest.approx(expected, abs=0.35)
     # A far point: the hedge (rows beyond the back row, ~9 m) where nothing stands in front of it.
     far_z = scene.hedge_z_mm
-    hedge = (np.abs(pair.frame_main.depth - far_z) < 1.0).astype(np.uint8)
+    hedge = ((pair.frame_main.ids == 0) & (np.abs(pair.frame_main.depth - far_z) < 1.0)).astype(np.uint8)
     hedge = cv2.erode(hedge, np.ones((81, 81), np.uint8))
     ys, xs = np.nonzero(hedge)
     assert len(xs), "no open view of the far hedge"
