@@ -104,6 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--misalign-deg", type=float, default=0.5)
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--phone", default="xiaomi-10")
+    ap.add_argument("--upsample", type=float, default=cal.EstimateOptions.upsample,
+                    help="feature camera focal <= ultra-wide focal * this (default %(default)s)")
     ap.add_argument("--json", type=Path, help="write the per-pair rows here")
     args = ap.parse_args(argv)
     folder = args.pairs
@@ -116,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     if not pairs:
         print(f"{folder}: no pairs", file=sys.stderr)
         return 2
-    opts = cal.EstimateOptions()
+    opts = cal.EstimateOptions(upsample=args.upsample)
     rows = [evaluate_pair(p, opts) for p in pairs]
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))

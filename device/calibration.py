@@ -473,6 +473,12 @@ def _fit_epipolar(corr: Correspondences, opts: EstimateOptions, fix_weak: bool, 
         if np.array_equal(new, inl) and mult == 1.0:
             break
         inl = new
+    if len(res) != inl.sum() and inl.sum() >= basis.shape[1] + len(kappa) + 2:
+        # The schedule ran out while the inliers still changed: a last fit on the last set.
+        def residual_last(r: np.ndarray, extra: np.ndarray) -> np.ndarray:
+            return sampson_px(corr.m[inl], corr.uw_rays(extra)[inl], r, corr.b_hat, f)
+
+        rot, kappa, res, jac = _lm(residual_last, rot, basis, kappa)
     return _Fit(rot, kappa, inl, res, jac, basis, n_ransac)
 
 
