@@ -45,11 +45,14 @@ def contact_sheet(n: int = 4, seed: int = 7, width_px: int = 420) -> np.ndarray:
     for i in range(n):
         prof = load_profile(phones[i % len(phones)])
         scene = pair_scene(prof, [seed, i + 1], Knobs())
-        scale = width_px / prof.main.width_px
+        # Rendered so that the ultra-wide photo fills the tile; the main photo is reduced for display.
+        scale = width_px / prof.ultrawide.width_px
         pair = render_pair(prof, scene, scale)
-        main = draw_labels(pair.main_rgb, pair.truth["labels"])
-        uw = cv2.resize(pair.uw_rgb, (width_px, round(width_px * pair.uw_rgb.shape[0] / pair.uw_rgb.shape[1])),
-                        interpolation=cv2.INTER_AREA)
+        f = width_px / pair.main_rgb.shape[1]
+        main = cv2.resize(pair.main_rgb, (width_px, round(pair.main_rgb.shape[0] * f)), interpolation=cv2.INTER_AREA)
+        labels = [{**lb, "box_px": [v * f for v in lb["box_px"]]} for lb in pair.truth["labels"]]
+        main = draw_labels(main, labels)
+        uw = pair.uw_rgb
         text = np.full((130, width_px, 3), 255, np.uint8)
         for k, line in enumerate(truth_lines(pair.truth)):
             cv2.putText(text, line, (6, 18 + 20 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)

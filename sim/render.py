@@ -164,8 +164,8 @@ def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_dep
         hx = cx + th * dx
         hh = gy - (cy + th * dy)  # height above ground
         # Its top: one bump per far tree crown plus irregular foliage.
-        wave = scene.hedge_top_mm * (0.82 + 0.18 * np.abs(np.cos(hx * (math.pi / 1700.0)))) \
-            + 150.0 * tx.sample("hills", hx, np.zeros_like(hx), texel_mm=8.0)
+        wave = scene.hedge_top_mm * (0.9 + 0.1 * np.abs(np.cos(hx * (math.pi / 1500.0)))) \
+            + 120.0 * tx.sample("hills", hx, np.zeros_like(hx), texel_mm=3.0)
         hedge = (dz > 1e-6) & (hh >= 0) & (hh < wave)
 
         # Ground plane Y = gy, textured in ground coordinates (x along the row, z across).
