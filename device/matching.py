@@ -346,12 +346,21 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
         e = y0 - oy + np.arange(ncc.shape[0]) / s
         return tmpl, (ncc, a, e, s, strip)
 
-    def valid(a: np.ndarray, e: np.ndarray, tol: float) -> np.ndarray:
+    def valid(a: np.ndarray, e: np.ndarray, d_tol: float, c_tol: float) -> np.ndarray:
         d, c = fr.d_c(a[None, :], e[:, None])
-        return (d >= min_disp_px - tol) & (d <= max_disp_px + tol) & (np.abs(c) <= band_px + tol)
+        return (d >= min_disp_px - d_tol) & (d <= max_disp_px + d_tol) & (np.abs(c) <= band_px + c_tol)
+
+    def by_disparity(masked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Columns holding a valid entry, ordered by increasing disparity, and the best NCC of each."""
+        cols = np.flatnonzero((masked > -2.0).any(axis=0))
+        if fr.sigma > 0:  # disparity falls as a grows
+            cols = cols[::-1]
+        return cols, masked[:, cols].max(axis=0)
 
     # --- search level: the whole disparity range, to find the peak and judge ambiguity ----------------
-    corners = [fr.a_e(d, c) for d in (min_disp_px, max_disp_px) for c in (-band_px, band_px)]
+    # Two samples beyond each end of the range tell a peak inside it from one that lies past it.
+    margin = 2.0 / s_c
+    corners = [fr.a_e(d, c) for d in (min_disp_px - margin, max_disp_px + margin) for c in (-band_px, band_px)]
     a_lo, a_hi = min(v[0] for v in corners), max(v[0] for v in corners)
     e_lo, e_hi = min(v[1] for v in corners), max(v[1] for v in corners)
     tmpl_c, lv = level(s_c, a_lo, a_hi, e_lo, e_hi)
@@ -360,17 +369,13 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
     if lv is None:
         return fail("out of range", s=s_f)
     ncc_c, a_c, e_c, _, _ = lv
-    masked = np.where(valid(a_c, e_c, 0.5 / s_c), ncc_c, -2.0)
-    cols = np.flatnonzero((masked > -2.0).any(axis=0))
+    masked = np.where(valid(a_c, e_c, margin + 0.5 / s_c, 0.5 / s_c), ncc_c, -2.0)
+    cols, profile = by_disparity(masked)
     if cols.size == 0:
         return fail("out of range", s=s_f)
-    if fr.sigma > 0:  # disparity falls as a grows: order the columns by increasing disparity
-        cols = cols[::-1]
-    profile = masked[:, cols].max(axis=0)
     j = int(np.argmax(profile))
     best_c = float(profile[j])
     second = _second_peak(profile, j, opt.min_prominence, min_sep=2)
-    plateau_px = (_plateau(profile, j, opt.flat_drop) - 1) / s_c
     jc = int(cols[j])
     ic = int(np.argmax(masked[:, jc]))
     # The coarse parabola's vertex, where the refinement starts.
@@ -378,21 +383,27 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
     off_e, _ = _peak_1d(masked[:, jc], ic)
     a0, e0 = float(a_c[jc]) + off_a / s_c, float(e_c[ic]) + off_e / s_c
     d0, c0 = fr.d_c(a0, e0)
-    if len(profile) > 2 and ((j == 0 and min_disp_px > 0) or j == len(profile) - 1):
-        return fail("out of range", d0, best_c, second, cross=c0, s=s_c)
+    if j == 0 or j == len(profile) - 1:  # still climbing where the search (or the image) ends ...
+        wide = _plateau(profile, j, opt.flat_drop) - 1 > max(3.0, opt.max_plateau_px * s_c)
+        # ... unless it does not climb at all (texture parallel to the baseline).
+        return fail("flat" if wide else "out of range", d0, best_c, second, cross=c0, s=s_c)
 
     # --- refinement level: a few px around the coarse vertex, then the sub-pixel estimate -----------
     if s_f == s_c:
         ncc, a_f, e_f, s, strip = lv
         tmpl, i0, j0 = tmpl_c, ic, jc
+        fine = masked
     else:
         r = 1.0 / s_c + 1.0 / s_f
         tmpl, lv = level(s_f, a0 - r, a0 + r, max(e_lo, e0 - r), min(e_hi, e0 + r))
         if lv is None:
             return fail("out of range", d0, best_c, second, cross=c0, s=s_c)
         ncc, a_f, e_f, s, strip = lv
-        fine = np.where(valid(a_f, e_f, 0.5 / s_f), ncc, -2.0)
+        fine = np.where(valid(a_f, e_f, margin + 0.5 / s_f, 0.5 / s_f), ncc, -2.0)
         i0, j0 = np.unravel_index(int(np.argmax(fine)), fine.shape)
+    # The plateau is judged where the detail is: at the refinement level.
+    cols_f, profile_f = by_disparity(fine)
+    plateau_px = (_plateau(profile_f, int(np.flatnonzero(cols_f == j0)[0]), opt.flat_drop) - 1) / s
 
     score = float(ncc[i0, j0])
     dj, sharp = _peak_1d(ncc[i0], j0)
@@ -411,7 +422,7 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
         return fail("low score", d, score, second, sharp_1, c, s)
     if second > best_c - opt.ambiguity_margin or (1.0 - second) < opt.ambiguity_ratio * (1.0 - best_c):
         return fail("ambiguous", d, score, second, sharp_1, c, s)
-    if d < min_disp_px - 1.0 / s or d > max_disp_px + 1.0 / s:
+    if d < min_disp_px - 0.5 / s or d > max_disp_px + 0.5 / s:
         return fail("out of range", d, score, second, sharp_1, c, s)
     return MatchResult(d, score, second, sharp_1, True, None, used_box, _shift(used_box, fr, d, c), s, c)
 
