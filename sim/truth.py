@@ -147,6 +147,7 @@ def fruit_truth(scene: Scene, main: ViewCamera, frame_main: Frame, frame_uw: Fra
             "axis_main": [float(v) for v in main.dir_to_cam(f.axis)],
             "visible_fraction": (n_vis / full) if full else 0.0,
             "visible_box_px": list(vis_box) if vis_box else None,
+            "box": list(vis_box) if vis_box else None,  # what a labeller draws (the visible part), main px
             "projected_box_px": list(sbox) if sbox is not None else None,
             "motion_mm": [float(v) for v in f.motion_mm],
         }
@@ -245,6 +246,9 @@ def scene_truth(scene: Scene, profile_name: str, main: ViewCamera, uw: ViewCamer
         "scale": scale,
         "units": "mm; px in the upright main image; 3D points in the main camera frame (X right, Y down, Z fwd)",
         "target_tree": scene.target,
+        # The target's phenotypes again at the top level, as device/evaluate.py reads them.
+        **{k: v for k, v in tree_truth(scene, target, main).items()
+           if k in ("trunk_diameter_mm", "ground_diameter_mm", "tree_height_mm")},
         "tree": tree_truth(scene, target, main),
         "trees": trees,
         "fruits": [f for f in fruits if f["tree"] == scene.target],
