@@ -40,6 +40,18 @@ Box = tuple[float, float, float, float]
 REASONS = ("template too small", "textureless", "out of range", "low score", "ambiguous", "flat")
 
 
+# Template crops that keep a detection on its object. A trunk or graft box is the trunk plus background at
+# its sides (often better textured than bark: on simulator pairs it pulled trunk disparity 0.65 px low,
+# ~13 % of depth, and the centre half of the width removed that); a whole-tree box is mostly background.
+# Fruit boxes are small, and cropping them costs more texture than it removes background.
+CLASS_OPTIONS: dict[str, dict] = {
+    "fruit": {},
+    "graft": {"center_frac": (0.5, 1.0)},
+    "trunk": {"center_frac": (0.5, 1.0)},
+    "whole_tree": {"center_frac": 0.3},
+}
+
+
 @dataclass(frozen=True)
 class MatchResult:
     """One box matched into the target image; every coordinate in the input images' px.
@@ -72,7 +84,9 @@ class MatchOptions:
     min_sharpness: float = 0.002  # NCC drop at +-1 working px below this: "flat"
     min_template_px: int = 4  # shorter template side at the working scale
     min_template_std: float = 2.0  # template intensity std (image units, 0-255 for 8-bit): "textureless"
-    center_frac: float = 1.0  # use only the central fraction of the box's width and height
+    # Use only the central fraction of the box's width and height (one number, or (width, height) in
+    # image axes): a box holds background at other depths, and the background may be the better texture.
+    center_frac: float | tuple[float, float] = 1.0
     coarse_area_px: int = 1024  # template area at the search level (the whole disparity range)
     fine_area_px: int = 16384  # template area cap at the refinement level (bigger boxes are downscaled)
     subpixel: str = "iterative"  # or "parabola"
@@ -297,10 +311,13 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
 
     # Template rectangle in canonical integer px: the box clipped to the image, then its centre.
     bx1, by1, bx2, by2 = fr.box(tuple(float(v) for v in box))
-    if opt.center_frac < 1.0:
+    fx, fy = (opt.center_frac, opt.center_frac) if np.isscalar(opt.center_frac) else opt.center_frac
+    if fx < 1.0 or fy < 1.0:
+        if fr.transpose:
+            fx, fy = fy, fx
         cx, cy, hw, hh = (bx1 + bx2) / 2, (by1 + by2) / 2, (bx2 - bx1) / 2, (by2 - by1) / 2
-        f = max(opt.center_frac, 0.0)
-        bx1, bx2, by1, by2 = cx - f * hw, cx + f * hw, cy - f * hh, cy + f * hh
+        fx, fy = min(max(fx, 0.0), 1.0), min(max(fy, 0.0), 1.0)
+        bx1, bx2, by1, by2 = cx - fx * hw, cx + fx * hw, cy - fy * hh, cy + fy * hh
     W, H = fr.size(main_img)
     tx0, ty0 = max(0, round(bx1)), max(0, round(by1))
     tx1, ty1 = min(W, round(bx2)), min(H, round(by2))

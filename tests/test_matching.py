@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from applepheno.device.matching import MatchOptions, disparity_range_px, match_box, match_boxes
+from applepheno.device.matching import CLASS_OPTIONS, MatchOptions, disparity_range_px, match_box, match_boxes
 
 PAD = 80  # px of texture kept beyond the image so a shift never runs out
 UP = 8  # textures are rendered UP x finer and area-averaged, so a shift of n fine px is exactly n / UP px
@@ -180,6 +180,15 @@ def test_centre_crop_picks_the_object_not_its_background():
     assert abs(whole.disparity_px - 15) > 1  # the background drags the whole box off the object
     assert centre.ok and abs(centre.disparity_px - 15) < 0.1, centre
     assert centre.template_box == (183.0, 123.0, 237.0, 177.0)
+
+
+def test_centre_crop_per_axis():
+    a, b = textured_pair(10 * UP, size=(300, 400))
+    r = match_box(a, b, (100, 50, 160, 170), (0.0, 1.0), 0, 30, center_frac=(0.5, 1.0))
+    assert r.template_box == (115.0, 50.0, 145.0, 170.0)
+    r = match_box(a, b, (100, 50, 160, 170), (1.0, 0.0), 0, 30, **CLASS_OPTIONS["trunk"])
+    assert r.template_box == (115.0, 50.0, 145.0, 170.0)
+    assert r.ok and abs(r.disparity_px - 10) < 0.05
 
 
 def test_matched_box_and_disparity_agree():
