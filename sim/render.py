@@ -214,7 +214,7 @@ def _ground_fine(gx: np.ndarray, gz: np.ndarray, footprint_mm: np.ndarray,
     fade = np.minimum(np.float32(3.6) / np.maximum(footprint_mm, np.float32(1e-3)), np.float32(1.0))
     if weight is not None:
         fade *= weight
-    detail = 0.2 * n[..., 0] + 0.08 * n[..., 1] + 0.45 * np.clip(n[..., 2] - 1.8, 0.0, 1.0)
+    detail = 0.28 * n[..., 0] + 0.1 * n[..., 1] + 0.45 * np.clip(n[..., 2] - 1.8, 0.0, 1.0)
     return 1.0 + fade * detail
 
 
@@ -363,8 +363,11 @@ def draw_tube_chunk(scene: Scene, cam: ViewCamera, frame: Frame, tube: Tube, s_l
         # every direction, because our phones' baselines are vertical and matching runs along the trunk.
         n = tx.sample(("soil", "bark_fine", "bark", "foliage"), u, v, texel_mm=0.6)
         plates, fine, streak, blotch = n[:, 0], n[:, 1], n[:, 2], n[:, 3]
-        lent = np.clip(tx.sample("speckle", u * 0.35, v, texel_mm=0.5) - 1.7, 0.0, 1.0)
-        val = 0.76 + 0.16 * plates + 0.07 * fine + 0.05 * streak + 0.35 * lent
+        # Grain and lenticels (short horizontal dashes) that a 64 MP photo resolves.
+        g = tx.sample(("bark_fine", "speckle"), u * 0.35, v, texel_mm=0.15)
+        fine = 0.5 * fine + 0.8 * g[:, 0]
+        lent = np.clip(g[:, 1] - 1.7, 0.0, 1.0)
+        val = 0.74 + 0.2 * plates + 0.1 * fine + 0.06 * streak + 0.35 * lent
         tint = 1.0 + 0.07 * blotch
     else:
         n1 = tx.sample("speckle", u, v, texel_mm=0.8)

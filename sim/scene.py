@@ -508,6 +508,10 @@ def make_scene(rng: np.random.Generator, knobs: Knobs | None = None, seed: int |
     for z in (row_z - 150.0, row_z + ROW_SPACING_MM - 150.0):
         post_spacing = float(rng.uniform(8000.0, 10000.0))
         x0 = float(rng.uniform(-post_spacing, 0.0))
+        # A photographer does not pick a tree hidden behind a post: keep posts off the target's trunk.
+        near = x0 - post_spacing * round(x0 / post_spacing)
+        if abs(near) < 700.0:
+            x0 += math.copysign(700.0, near if near else 1.0) - near
         concrete = bool(rng.random() < 0.5)
         color = np.array([0.55, 0.55, 0.52]) if concrete else hsv_color(rng, 30.0, 0.35, 0.42, (5, 0.05, 0.05))
         post_h = float(rng.uniform(3000.0, 3600.0))
