@@ -8,6 +8,11 @@ about f*a, against a tree's disparity f*B/Z, so depth is off by a*Z/B (first ord
 
     .venv/bin/python -m applepheno.bench.calibration_accuracy --pairs DIR          # existing sim pairs
     .venv/bin/python -m applepheno.bench.calibration_accuracy --trees 24 --scale 0.25 --misalign-deg 0.5
+    .venv/bin/python -m applepheno.bench.calibration_accuracy --pairs DIR --mode truth-weak
+
+--mode truth-weak stands in for must-show (b) until the simulator renders a far-scene calibration capture of
+one unit: the calibration is the rendered weak angle and distortion, with the two other angles 0.2 degree
+off, and the per-pair refinement must recover them.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import cv2
 import numpy as np
 
 from applepheno.device import calibration as cal
+from applepheno.device.camera2 import euler_deg_from_rotation, opencv_from_android_distortion
 from applepheno.device.pair import find_pairs, load_images, read_pair
 from applepheno.device.virtual_focal import choose_jpeg_reduction
 
@@ -34,7 +40,23 @@ def per_axis_error_deg(r_est: np.ndarray, r_true: np.ndarray) -> np.ndarray:
     return np.degrees(w.ravel())
 
 
-def evaluate_pair(folder: Path, opts: cal.EstimateOptions) -> dict:
+def truth_weak_calibration(truth: dict, baseline_mm: tuple, off_deg: float = 0.2) -> cal.Calibration:
+    """Stand-in for a per-unit far-scene calibration: the rendered weak angle and distortion exactly, the
+    two well-observed angles off by `off_deg` each, so the per-pair refinement has to find them."""
+    r_true = np.array(truth["camera"]["rotation_main_from_uw"])
+    w = cal.weak_axis_vector(baseline_mm)
+    u, _, _ = np.linalg.svd(np.eye(3) - np.outer(w, w))
+    turn, _ = cv2.Rodrigues(np.radians(off_deg) * (u[:, 0] + u[:, 1]))
+    r = turn @ r_true
+    kappa = tuple(truth["knobs"]["drawn"]["uw_distortion_android_upright"])
+    dist_cv = opencv_from_android_distortion(kappa)[0] if any(kappa) else None
+    return cal.Calibration("truth-weak", r, euler_deg_from_rotation(r), (0.0, 0.0, 0.0),
+                           cal.weak_axis_name(baseline_mm), 0.0, math.nan, False, 1.0, tuple(baseline_mm), 1,
+                           math.nan, source="truth (weak angle and distortion)", uw_distortion_android=kappa,
+                           uw_distortion_opencv=dist_cv)
+
+
+def evaluate_pair(folder: Path, opts: cal.EstimateOptions, mode: str = "self") -> dict:
     truth = json.loads((folder / "truth.json").read_text())
     r_true = np.array(truth["camera"]["rotation_main_from_uw"])
     pair = read_pair(folder)
@@ -43,7 +65,8 @@ def evaluate_pair(folder: Path, opts: cal.EstimateOptions) -> dict:
     reduce = choose_jpeg_reduction(mi.width_px, mi.width_px * cam.focal_px / mi.focal_px)
     main_img, uw_img, main_dec, uw_dec = load_images(pair, main_reduce=reduce)
     t0 = time.perf_counter()
-    est = cal.refine_per_pair(main_img, main_dec, uw_img, uw_dec, pair.baseline_mm, None, opts=opts)
+    calib = truth_weak_calibration(truth, pair.baseline_mm) if mode == "truth-weak" else None
+    est = cal.refine_per_pair(main_img, main_dec, uw_img, uw_dec, pair.baseline_mm, calib, opts=opts)
     seconds = time.perf_counter() - t0
     out = {"pair": str(folder), "ok": est.ok, "reason": est.reason, "seconds": round(seconds, 2),
            "n_inliers": est.n_inliers, "rms_px": est.rms_px, "focal_px": est.focal_px,
@@ -54,6 +77,7 @@ def evaluate_pair(folder: Path, opts: cal.EstimateOptions) -> dict:
         out["error_deg"] = [float(e) for e in err]
         out["sigma_deg"] = list(est.sigma_deg)
         out["weak_axis"] = est.weak_axis
+        out["weak_fixed"] = est.weak_fixed
         # Depth error from the weak angle alone (first order): a * Z / B.
         out["depth_error_pct_from_weak"] = float(100 * math.radians(err[weak]) * out["distance_mm"]
                                                  / pair.baseline_length_mm)
@@ -82,6 +106,8 @@ def summarise(rows: list[dict]) -> str:
                      f"{err[:, i].max():.4f} | {np.median(sig[:, i]):.4f} |")
     strong = [i for i, a in enumerate(cal.AXES) if a != weak]
     within = all(np.median(err[:, i]) < 0.02 for i in strong)
+    if ok[0].get("weak_fixed"):
+        lines.append("(the weak angle was kept from the calibration, not estimated)")
     dep = np.abs([r["depth_error_pct_from_weak"] for r in ok])
     lines.append(f"well-observed angles within 0.02 degree (median): {'yes' if within else 'NO'}")
     lines.append(f"depth error implied by the weak-angle error alone: median {np.median(dep):.1f} %, "
@@ -106,6 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--phone", default="xiaomi-10")
     ap.add_argument("--upsample", type=float, default=cal.EstimateOptions.upsample,
                     help="feature camera focal <= ultra-wide focal * this (default %(default)s)")
+    ap.add_argument("--mode", choices=("self", "truth-weak"), default="self",
+                    help="self: per-pair self-calibration alone (must-show (c)); truth-weak: refinement on top of "
+                         "a calibration with the rendered weak angle and distortion (a stand-in for (b))")
     ap.add_argument("--json", type=Path, help="write the per-pair rows here")
     args = ap.parse_args(argv)
     folder = args.pairs
@@ -119,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{folder}: no pairs", file=sys.stderr)
         return 2
     opts = cal.EstimateOptions(upsample=args.upsample)
-    rows = [evaluate_pair(p, opts) for p in pairs]
+    rows = [evaluate_pair(p, opts, args.mode) for p in pairs]
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
     print(summarise(rows))
