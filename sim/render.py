@@ -478,6 +478,23 @@ def fruit_silhouette_px(fruit: Fruit, cam: ViewCamera) -> int:
 
 
 SMALL_FRUIT_PX = 10.0  # fruit smaller than this in the image get exact silhouettes but simple shading
+TINY_FRUIT_PX = 5.0  # and below this, a filled ellipse of the projected size (a few pixels: no shape to get wrong)
+
+
+def _draw_tiny_fruit(frame: Frame, fruit: Fruit, light: CamLight, sbox, z: float) -> None:
+    cx, cy = 0.5 * (sbox[0] + sbox[2]), 0.5 * (sbox[1] + sbox[3])
+    ax, ay = 0.5 * (sbox[2] - sbox[0]), 0.5 * (sbox[3] - sbox[1]) * fruit.r_polar_mm / fruit.r_equator_mm
+    k = 1 << SUBPIX
+    center = (int(round(cx * k)), int(round(cy * k)))
+    axes = (max(1, int(round(ax * k))), max(1, int(round(ay * k))))
+    shade = light.ambient * 0.9 + light.sun_strength * 0.35
+    blush = min(1.0, max(0.0, fruit.blush_amount * 1.7 - 0.45))
+    base = fruit.base_color + (fruit.blush_color - fruit.base_color) * blush
+    col = [float(min(255.0, v)) for v in base * light.tint * shade * 255.0]
+    frame.silhouette_px[fruit.obj_id] = max(1, int(round(math.pi * ax * ay)))
+    cv2.ellipse(frame.rgb, center, axes, 0.0, 0.0, 360.0, col, -1, cv2.LINE_8, SUBPIX)
+    cv2.ellipse(frame.ids, center, axes, 0.0, 0.0, 360.0, int(fruit.obj_id), -1, cv2.LINE_8, SUBPIX)
+    cv2.ellipse(frame.depth, center, axes, 0.0, 0.0, 360.0, z, -1, cv2.LINE_8, SUBPIX)
 
 
 def _fill_small_fruit(frame: Frame, fruit: Fruit, light: CamLight, box, hit: np.ndarray, z: float,
@@ -514,6 +531,9 @@ def draw_fruit(scene: Scene, cam: ViewCamera, frame: Frame, fruit: Fruit, light:
     if box is None:
         return
     inside = (sbox[0] >= 0 and sbox[1] >= 0 and sbox[2] < cam.width_px - 1 and sbox[3] < cam.height_px - 1)
+    if sbox[2] - sbox[0] < TINY_FRUIT_PX:
+        _draw_tiny_fruit(frame, fruit, light, sbox, float(c[2]))
+        return
     x0, y0, x1, y1 = box
     xs, ys = _ray_grid(cam, x0, x1, y0, y1, np.float32)
     disc, dc, dd, c, a = _spheroid_rays(fruit, cam, xs, ys)
@@ -639,25 +659,27 @@ def leaf_draw_items(leaves: Leaves, cam: ViewCamera, light: CamLight):
 
 
 def _wire_items(scene: Scene, cam: ViewCamera, light: CamLight, piece_mm: float = 600.0):
+    """Wire pieces in view: (z, endpoints in fixed-point px, colour, thickness px)."""
     items = []
-    col = tuple(float(v) * 255 * (0.6 + 0.4 * light.ambient) for v in (0.62, 0.63, 0.66))
+    col = [float(v) * 255 * (0.6 + 0.4 * light.ambient) for v in (0.62, 0.63, 0.66)]
     for w in scene.wires:
-        length = float(np.linalg.norm(w.p1 - w.p0))
-        n = int(math.ceil(length / piece_mm))
+        n = int(math.ceil(float(np.linalg.norm(w.p1 - w.p0)) / piece_mm))
         s = np.linspace(0.0, 1.0, n + 1)
-        pts = w.p0[None, :] + s[:, None] * (w.p1 - w.p0)[None, :]
-        pc = cam.to_cam(pts)
-        for j in range(n):
-            a, b = pc[j], pc[j + 1]
-            if a[2] < NEAR_MM or b[2] < NEAR_MM:
-                continue
-            q = cam.project(np.stack([a, b]))
-            if (max(q[:, 0]) < 0 or min(q[:, 0]) >= cam.width_px or max(q[:, 1]) < 0
-                    or min(q[:, 1]) >= cam.height_px):
-                continue
-            zm = 0.5 * (a[2] + b[2])
-            thick = max(1, int(round(2 * w.radius_mm * cam.focal_px / zm)))
-            items.append((zm, np.round(q * (1 << SUBPIX)).astype(np.int32), col, thick))
+        pc = cam.to_cam(w.p0[None, :] + s[:, None] * (w.p1 - w.p0)[None, :])
+        a, b = pc[:-1], pc[1:]
+        ok = (a[:, 2] > NEAR_MM) & (b[:, 2] > NEAR_MM)
+        za = np.where(ok, a[:, 2], 1.0)
+        zb = np.where(ok, b[:, 2], 1.0)
+        qa = np.stack([cam.focal_px * a[:, 0] / za + cam.cx_px, cam.focal_px * a[:, 1] / za + cam.cy_px], -1)
+        qb = np.stack([cam.focal_px * b[:, 0] / zb + cam.cx_px, cam.focal_px * b[:, 1] / zb + cam.cy_px], -1)
+        lo, hi = np.minimum(qa, qb), np.maximum(qa, qb)
+        ok &= (hi[:, 0] >= 0) & (lo[:, 0] < cam.width_px) & (hi[:, 1] >= 0) & (lo[:, 1] < cam.height_px)
+        zm = 0.5 * (za + zb)
+        thick = np.maximum(1, np.round(2 * w.radius_mm * cam.focal_px / zm)).astype(int)
+        fa = np.round(qa * (1 << SUBPIX)).astype(np.int32)
+        fb = np.round(qb * (1 << SUBPIX)).astype(np.int32)
+        for j in np.nonzero(ok)[0]:
+            items.append((float(zm[j]), np.stack([fa[j], fb[j]]), col, int(thick[j])))
     return items
 
 

@@ -197,7 +197,9 @@ class Scene:
 # --- helpers -----------------------------------------------------------------------------------------
 
 def unit(v: np.ndarray) -> np.ndarray:
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+    if v.ndim == 1:
+        return v / math.sqrt(float(v @ v))
+    return v / np.sqrt(np.einsum("...i,...i->...", v, v))[..., None]
 
 
 def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -368,7 +370,7 @@ def _make_fruits(rng: np.random.Generator, tree: int, branches: list[Tube], n_fr
     style = str(rng.choice(list(FRUIT_STYLES), p=[0.6, 0.2, 0.2]))
     (bh, bs, bv), (rh, rs, rv), (a0, a1) = FRUIT_STYLES[style]
     up = up_vector()
-    m = 3 * n
+    m = 2 * n
     bi = rng.integers(len(branches), size=m)
     s_frac = rng.uniform(0.1, 1.0, m)
     r_e = rng.uniform(55.0, 95.0, m) / 2.0
