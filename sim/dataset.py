@@ -23,7 +23,14 @@ from applepheno.sim.cameras import make_cameras
 from applepheno.sim.pairs import atomic_write, vfov_half_deg
 from applepheno.sim.render import render
 from applepheno.sim.scene import Knobs, make_scene
-from applepheno.sim.truth import CLASS_NAMES, MIN_FRUIT_VISIBLE, Label, fruit_truth, labels_for
+from applepheno.sim.truth import (
+    CLASS_NAMES,
+    MIN_FRUIT_BOX_FRACTION,
+    MIN_FRUIT_VISIBLE,
+    Label,
+    fruit_truth,
+    labels_for,
+)
 
 VAL_FRACTION = 0.25
 
@@ -112,6 +119,7 @@ def write_dataset(out: Path, n_images: int, seed: int, imgsz: int = 640, workers
                       "rule": "fixed permutation of the seed, 25 % val (paper: 225/75 of 300)"},
             "originals_only": True,
             "min_fruit_visible_fraction": MIN_FRUIT_VISIBLE,
+            "min_fruit_box_fraction_of_long_side": MIN_FRUIT_BOX_FRACTION,
             "labels": "fruit: visible part; graft; trunk: stack of ~2:1 boxes from graft to first branches; "
                       "whole_tree: root to top, crown included",
         },

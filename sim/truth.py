@@ -26,6 +26,9 @@ CLASS_NAMES = ["fruit", "graft", "trunk", "whole_tree"]
 MIN_FRUIT_VISIBLE = 0.4  # fruit hidden more than 60 % is not labelled
 MIN_TRUNK_VISIBLE = 0.4
 MIN_BOX_PX = 2.0
+# Nobody labels an apple a few pixels across: fruit boxes shorter than this fraction of the image's long
+# side are left out (3.8 px at 640 px, 56 px at 64 MP).
+MIN_FRUIT_BOX_FRACTION = 0.006
 
 
 @dataclass(frozen=True)
@@ -197,7 +200,7 @@ def labels_for(scene: Scene, main: ViewCamera, frame: Frame, fruits: list[dict])
         if fr["visible_fraction"] < MIN_FRUIT_VISIBLE or fr["visible_box_px"] is None:
             continue
         box = _clip(fr["visible_box_px"], w, h)
-        if box:
+        if box and max(box[2] - box[0], box[3] - box[1]) >= MIN_FRUIT_BOX_FRACTION * max(w, h):
             labels.append(Label(0, box, fr["tree"], index_in_tree.get(fr["id"], -1)))
     for tree in scene.trees:
         if tree.row != 0:
@@ -256,6 +259,7 @@ def scene_truth(scene: Scene, profile_name: str, main: ViewCamera, uw: ViewCamer
         "labels": [{"cls": lb.cls, "name": lb.name, "box_px": list(lb.box), "tree": lb.tree, "fruit": lb.fruit}
                    for lb in labels],
         "label_rules": {"min_fruit_visible_fraction": MIN_FRUIT_VISIBLE,
+                        "min_fruit_box_fraction_of_long_side": MIN_FRUIT_BOX_FRACTION,
                         "trunk_section_length": "2 x trunk diameter", "fruit_box": "visible pixels"},
         "camera": {
             "distance_mm": rig.distance_mm, "height_mm": rig.camera_height_mm,

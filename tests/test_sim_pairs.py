@@ -46,7 +46,10 @@ def test_labels_inside_image_and_consistent_with_truth(pair_dir: Path) -> None:
         assert 0 <= x1 < x2 <= w and 0 <= y1 < y2 <= h
     target = truth["target_tree"]
     fruit_boxes = [lb["box_px"] for lb in labels if lb["cls"] == 0]
-    shown = [f for f in truth["fruits"] if f["visible_fraction"] >= MIN_FRUIT_VISIBLE]
+    min_side = truth["label_rules"]["min_fruit_box_fraction_of_long_side"] * max(w, h)
+    shown = [f for f in truth["fruits"] if f["visible_fraction"] >= MIN_FRUIT_VISIBLE
+             and max(f["visible_box_px"][2] - f["visible_box_px"][0], f["visible_box_px"][3] - f["visible_box_px"][1])
+             >= min_side]
     assert len(shown) >= 5
     for f in shown:
         # Its label is the box of its visible pixels, and that lies within the projected fruit.
