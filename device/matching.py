@@ -48,7 +48,7 @@ CLASS_OPTIONS: dict[str, dict] = {
     "fruit": {},
     "graft": {"center_frac": (0.5, 1.0)},
     "trunk": {"center_frac": (0.5, 1.0)},
-    "whole_tree": {"center_frac": 0.3},
+    "whole_tree": {"center_frac": (0.2, 0.5)},
 }
 
 
@@ -190,6 +190,8 @@ def _crop(img: np.ndarray, x0: int, y0: int, x1: int, y1: int, s: float) -> np.n
     if q > 1:
         a = np.ascontiguousarray(a)  # OpenCV takes row-strided views, not pixel-strided ones
     f = s * q
+    if round(a.shape[0] * f) < 1 or round(a.shape[1] * f) < 1:
+        return np.zeros((0, 0), np.float32)  # nothing left at this scale: no match can fit in it
     if f != 1.0:
         a = cv2.resize(a, None, fx=f, fy=f, interpolation=cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR)
     if a.ndim == 3:

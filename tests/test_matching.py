@@ -134,6 +134,22 @@ def test_box_partly_outside_is_clipped():
     assert r.ok and abs(r.disparity_px - (9 + 3 / UP)) < 0.05, r
 
 
+def test_awkward_inputs_do_not_crash():
+    """Mixed channels and depths, a target smaller than the search, boxes hanging off the image."""
+    rng = np.random.default_rng(3)
+    colour = rng.integers(0, 255, (120, 160, 3), dtype=np.uint8)
+    cases = [
+        (colour, rng.integers(0, 255, (200, 150, 4), dtype=np.uint8), (40, 30, 90, 80)),
+        (rng.integers(0, 65535, (90, 90), dtype=np.uint16), colour, (10, 10, 60, 60)),
+        (colour, np.full((10, 10, 3), 7, np.uint8), (62.6, -4.4, 132.7, 136.6)),
+        (colour, rng.integers(0, 255, (3, 400), dtype=np.uint8), (20, 20, 70, 70)),
+    ]
+    for a, b, box in cases:
+        for direction in [(1.0, 0.0), (0.0, -1.0)]:
+            r = match_box(a, b, box, direction, 5, 40, scale=0.3, target_upsample=3.9)
+            assert r.ok == (r.reason is None)
+
+
 def test_disparity_beyond_range_is_out_of_range():
     """Just past the range the NCC still climbs toward the range's end: the peak is not inside it."""
     a, b = textured_pair(24 * UP, blur_px=4.0)
