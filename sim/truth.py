@@ -53,9 +53,14 @@ def _clip(box, w: int, h: int) -> tuple[float, float, float, float] | None:
 
 
 def section_box(tube: Tube, s_lo: float, s_hi: float, cam: ViewCamera) -> tuple[float, float, float, float]:
-    """Image box of a tube section: the hull of its two rim circles (unclipped, px)."""
+    """Image box of a tube section: the hull of its rim circles along it (unclipped, px).
+
+    Rims in between matter: the graft union bulges between the section's ends, and a box from the two
+    end rims alone would cut the bulge off.
+    """
     b1, b2 = perpendicular_basis(tube.axis)
-    rims = np.concatenate([_rim_points(tube, max(0.0, s_lo), b1, b2), _rim_points(tube, s_hi, b1, b2)])
+    levels = np.linspace(max(0.0, s_lo), s_hi, 9)
+    rims = np.concatenate([_rim_points(tube, float(s), b1, b2) for s in levels])
     px = cam.project(cam.to_cam(rims))
     return (float(px[:, 0].min()), float(px[:, 1].min()), float(px[:, 0].max() + 1), float(px[:, 1].max() + 1))
 
