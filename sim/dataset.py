@@ -52,7 +52,8 @@ def render_training_image(seed: list[int], imgsz: int = 640, knobs: Knobs | None
     scale = imgsz / max(prof.main.width_px, prof.main.height_px)
     main, _ = make_cameras(prof, scene.rig, scale)
     frame = render(scene, main)
-    rgb = sensor.add_noise(frame.rgb, scene.rig.noise_sigma, scene.rig.noise_seed)
+    rgb = sensor.add_noise(sensor.lens_blur(frame.rgb, knobs.lens_blur_px), scene.rig.noise_sigma,
+                           scene.rig.noise_seed)
     fruits = fruit_truth(scene, main, frame, None)
     return TrainingImage(rgb, labels_for(scene, main, frame, fruits), prof.name, list(seed))
 

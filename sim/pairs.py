@@ -62,7 +62,8 @@ def render_pair(profile: PhoneProfile, scene: Scene, scale: float = 1.0) -> Rend
     rig = scene.rig
     main, uw = make_cameras(profile, rig, scale)
     frame_main = render(scene, main)
-    main_rgb = sensor.add_noise(frame_main.rgb, rig.noise_sigma, rig.noise_seed)
+    blur = scene.knobs.lens_blur_px
+    main_rgb = sensor.add_noise(sensor.lens_blur(frame_main.rgb, blur), rig.noise_sigma, rig.noise_seed)
 
     kappa = rig.uw_distortion_android
     if sensor.has_distortion(kappa):
@@ -72,7 +73,7 @@ def render_pair(profile: PhoneProfile, scene: Scene, scale: float = 1.0) -> Rend
     else:
         frame_uw = render(scene, uw)
         uw_rgb = frame_uw.rgb
-    uw_rgb = sensor.ultrawide_tone(uw_rgb, rig, scene.knobs.uw_vignetting)
+    uw_rgb = sensor.ultrawide_tone(sensor.lens_blur(uw_rgb, blur), rig, scene.knobs.uw_vignetting)
     uw_rgb = sensor.add_noise(uw_rgb, rig.noise_sigma * 1.6, rig.noise_seed + 1)
     truth = scene_truth(scene, profile.name, main, uw, frame_main, frame_uw, scale)
     return RenderedPair(scene, profile, scale, main, uw, main_rgb, uw_rgb, frame_main, frame_uw, truth)

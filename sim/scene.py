@@ -137,6 +137,7 @@ class Knobs:
     uw_vignetting: float = 0.25  # corner darkening of the ultra-wide
     noise_sigma: float = 1.5  # 8-bit DN, main camera; the smaller ultra-wide pixels get 1.6x
     jpeg_quality: int = 92
+    lens_blur_px: float = 0.6  # Gaussian sigma of lens + demosaicing blur, px of each photo
     uw_distortion: float = 1.0  # scale of the ultra-wide barrel distortion (0 = pinhole)
     fruit_motion_mm: float = 1.5  # max displacement between exposures
     leaf_motion_mm: float = 4.0
@@ -146,7 +147,7 @@ class Knobs:
     def ideal() -> Knobs:
         """No realism: pinhole cameras, aligned modules, level phone, nothing moves, no noise."""
         return Knobs(misalign_max_deg=0.0, pitch_max_deg=0.0, roll_max_deg=0.0, uw_exposure_range=(1.0, 1.0),
-                     uw_color_shift=0.0, uw_vignetting=0.0, noise_sigma=0.0, jpeg_quality=97,
+                     uw_color_shift=0.0, uw_vignetting=0.0, noise_sigma=0.0, jpeg_quality=97, lens_blur_px=0.0,
                      uw_distortion=0.0, fruit_motion_mm=0.0, leaf_motion_mm=0.0)
 
 

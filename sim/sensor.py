@@ -71,6 +71,14 @@ def ultrawide_tone(rgb: np.ndarray, rig: Rig, vignetting: float) -> np.ndarray:
     return cv2.transform(rgb, np.diag(gains).astype(np.float32))
 
 
+def lens_blur(rgb: np.ndarray, sigma_px: float) -> np.ndarray:
+    """The optics' and demosaicing's softness: no real photo has the renderer's hard pixel edges."""
+    if sigma_px <= 0:
+        return rgb
+    k = max(3, 2 * int(math.ceil(2.5 * sigma_px)) + 1)
+    return cv2.GaussianBlur(rgb, (k, k), sigma_px, borderType=cv2.BORDER_REPLICATE)
+
+
 def add_noise(rgb: np.ndarray, sigma: float, seed: int, tile_px: int = 1031) -> np.ndarray:
     """Gaussian sensor noise (8-bit DN) from the scene's seed.
 
