@@ -265,7 +265,7 @@ def trunk_profile(trunk_d: float, ground_d: float, graft_s: float, sigma: float,
 
 def make_tree(rng: np.random.Generator, index: int, row: int, base_xz: tuple[float, float], ground_y: float,
               height_mm: float | None = None, leaf_scale: float = 1.0, leaf_count_scale: float = 1.0,
-              n_fruit: int | None = None) -> Tree:
+              n_fruit: int | None = None, style: str = "red") -> Tree:
     """A tall-spindle apple tree standing at base_xz on the ground."""
     up = up_vector()
     height = float(height_mm if height_mm is not None else rng.uniform(2000.0, 3800.0))
@@ -325,7 +325,7 @@ def make_tree(rng: np.random.Generator, index: int, row: int, base_xz: tuple[flo
     height_true = max(float((p - base) @ up) for p in tops)
 
     leaves = _make_leaves(rng, index, trunk, branches, first_s, leaf_scale, leaf_count_scale)
-    fruits = _make_fruits(rng, index, branches, n_fruit)
+    fruits = _make_fruits(rng, index, branches, n_fruit, style)
     return Tree(index, row, base, axis, lean, lean_az, graft_s, trunk_d, float(2 * trunk.radius_mm(graft_s)),
                 first_s, height_true, trunk, branches, leaves, fruits)
 
@@ -365,10 +365,10 @@ FRUIT_STYLES = {  # base hue/sat/val, blush hue/sat/val, blush amount range
 }
 
 
-def _make_fruits(rng: np.random.Generator, tree: int, branches: list[Tube], n_fruit: int | None) -> list[Fruit]:
+def _make_fruits(rng: np.random.Generator, tree: int, branches: list[Tube], n_fruit: int | None,
+                 style: str) -> list[Fruit]:
     """Apples hanging under the branches; candidates drawn in one batch, overlapping ones rejected."""
     n = int(n_fruit if n_fruit is not None else rng.integers(20, 81))
-    style = str(rng.choice(list(FRUIT_STYLES), p=[0.6, 0.2, 0.2]))
     (bh, bs, bv), (rh, rs, rv), (a0, a1) = FRUIT_STYLES[style]
     up = up_vector()
     m = 2 * n
@@ -484,6 +484,8 @@ def make_scene(rng: np.random.Generator, knobs: Knobs | None = None, seed: int |
     ground_y = rig.camera_height_mm
     row_z = rig.distance_mm
     spacing = float(rng.uniform(1400.0, 2200.0))
+    # One cultivar per orchard block (Gala-like red, green, yellow); apples still vary one by one.
+    style = str(rng.choice(list(FRUIT_STYLES), p=[0.6, 0.2, 0.2]))
     trees: list[Tree] = []
     target = 0
     n_front, n_back = (3, 5) if wide else (2, 3)
@@ -491,7 +493,7 @@ def make_scene(rng: np.random.Generator, knobs: Knobs | None = None, seed: int |
         x = k * spacing + rng.uniform(-120.0, 120.0) if k else 0.0
         z = row_z + (rng.uniform(-80.0, 80.0) if k else 0.0)
         h = target_height if k == 0 else float(np.clip(target_height + rng.normal(0, 250.0), 1900.0, 3900.0))
-        tree = make_tree(rng, len(trees), 0, (x, z), ground_y, h, leaf_count_scale=detail)
+        tree = make_tree(rng, len(trees), 0, (x, z), ground_y, h, leaf_count_scale=detail, style=style)
         if k == 0:
             target = len(trees)
             # Centre the tree in view: shift it so the crown middle sits on the optical axis.
@@ -503,7 +505,7 @@ def make_scene(rng: np.random.Generator, knobs: Knobs | None = None, seed: int |
         x = k * spacing + back_shift + rng.uniform(-100.0, 100.0)
         h = float(np.clip(target_height + rng.normal(0, 300.0), 1900.0, 3900.0))
         trees.append(make_tree(rng, len(trees), 1, (x, row_z + ROW_SPACING_MM), ground_y, h, leaf_scale=1.25,
-                               leaf_count_scale=0.45 * detail, n_fruit=int(rng.integers(10, 40))))
+                               leaf_count_scale=0.45 * detail, n_fruit=int(rng.integers(10, 40)), style=style))
 
     # Trellis: a post every ~9 m somewhere along each row, wires at fixed heights.
     posts: list[Tube] = []
