@@ -187,6 +187,7 @@ class Scene:
     target: int  # index of the measured tree
     objects: list[tuple[str, int, int]] = field(default_factory=list)  # obj_id -> (kind, tree, index)
     extra_fruits: list[Fruit] = field(default_factory=list)  # test objects that belong to no tree
+    cultivar: str = "red"  # fruit colour style of the block (FRUIT_STYLES)
 
     def all_fruits(self) -> list[Fruit]:
         return [f for t in self.trees for f in t.fruits] + self.extra_fruits
@@ -532,7 +533,7 @@ def make_scene(rng: np.random.Generator, knobs: Knobs | None = None, seed: int |
     scene = Scene(seed=seed, knobs=knobs, rig=rig, light=light, trees=trees, posts=posts, wires=wires,
                   ground_y_mm=ground_y, row_z_mm=row_z, soil_half_width_mm=float(rng.uniform(450.0, 800.0)),
                   hedge_z_mm=row_z + 2 * ROW_SPACING_MM, hedge_top_mm=float(rng.uniform(2400.0, 3400.0)),
-                  target=target)
+                  target=target, cultivar=style)
     scale_motion(scene)
     assign_ids(scene)
     return scene

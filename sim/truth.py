@@ -283,7 +283,7 @@ def scene_truth(scene: Scene, profile_name: str, main: ViewCamera, uw: ViewCamer
             "uw_gain": rig.uw_gain, "uw_color_gain": list(rig.uw_color_gain),
             "uw_distortion_android_upright": list(rig.uw_distortion_android),
             "noise_sigma_main": rig.noise_sigma, "noise_sigma_ultrawide": rig.noise_sigma * 1.6,
-            "jpeg_quality": rig.jpeg_quality, "sunny": scene.light.sunny,
+            "jpeg_quality": rig.jpeg_quality, "sunny": scene.light.sunny, "cultivar": scene.cultivar,
             "sun_dir_main": [float(v) for v in main.dir_to_cam(scene.light.sun_dir)],
             "cloud_cover": scene.light.cloud_cover}},
     }
