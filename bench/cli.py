@@ -49,7 +49,7 @@ class Settings:
 
         if quick:
             return Settings(5, 2, 1, 3, (1024, 2048), 2, PHONES[:1], 1, 0, 2, 8, 10, 1)
-        return Settings(20, 2, 3, 10, (2048, 3072, 4096), 3, PHONES, 3, 1, 5, 32, None, 3)
+        return Settings(12, 2, 3, 5, (2048, 3072, 4096), 3, PHONES, 3, 1, 5, 32, None, 3)
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -63,6 +63,12 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="exports, rendered pairs and int8 models (default: %(default)s)")
     parser.add_argument("--checkpoint", type=Path, help="weights to export (default: models/yolov5s-apple.pt if "
                         "present, else random weights)")
+    parser.add_argument("--omp-wait", choices=["passive", "active"],
+                        help="OMP_WAIT_POLICY for the detector processes (default: the library's own; passive "
+                             "helps ncnn a lot on a shared, busy machine)")
+    parser.add_argument("--max-config-s", type=float, default=25.0,
+                        help="stop timing one detector process after this many seconds once 3 runs are done, so "
+                             "a very busy machine cannot stretch the run past its budget (default: %(default)s)")
     parser.add_argument("--tree-backend", choices=["ncnn", "onnxruntime", "opencv"], default="onnxruntime",
                         help="detector backend inside the whole-tree runs (default: %(default)s)")
     parser.add_argument("--val-data", type=Path, default=REPO / "data" / "sim300" / "data.yaml",
@@ -186,9 +192,10 @@ class Bench:
         except Exception as exc:  # noqa: BLE001 - the fp32 figures stand without int8
             _log(f"bench: int8 model unavailable: {exc}")
         rows = run_rounds(configs, self.args.threads, self.s.runs, self.s.warmup, self.s.rounds, self.s.call_runs,
-                          log=_log)
+                          max_s=self.args.max_config_s, omp_wait=self.args.omp_wait, log=_log)
         add_ratios(rows, (floor_section or {}).get("floor_ms", {}))
         return {"rows": rows, "threads": self.args.threads, "runs_per_round": self.s.runs, "rounds": self.s.rounds,
+                "omp_wait_policy": self.args.omp_wait or "library default", "max_config_s": self.args.max_config_s,
                 "warmup": self.s.warmup, "image": bench_image(), "ncnn_options": "fp16 storage/arithmetic on "
                 "(the device default), vulkan off", "model": self.model_info()}
 

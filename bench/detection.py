@@ -40,7 +40,7 @@ def bench_image(image: str | Path | None = None) -> str:
 
 
 def _detect_child(sidecar: str, backend: str, threads: int, runs: int, warmup: int, call_runs: int,
-                  image: str) -> dict:
+                  image: str, max_s: float | None = None) -> dict:
     """In a child process: load the detector, time the network and the whole call."""
     import time
 
@@ -53,15 +53,19 @@ def _detect_child(sidecar: str, backend: str, threads: int, runs: int, warmup: i
     load_ms = (time.perf_counter() - t0) * 1000
     img = cv2.imread(image, cv2.IMREAD_COLOR)
     chw, _ = preprocess(img, det.spec)
-    net = time_call(lambda: det.run(chw), runs=runs, warmup=warmup)
-    call = time_call(lambda: det(img), runs=call_runs, warmup=1)
+    net = time_call(lambda: det.run(chw), runs=runs, warmup=warmup, max_s=max_s)
+    call = time_call(lambda: det(img), runs=call_runs, warmup=1, max_s=None if max_s is None else max_s / 4)
     return {"load_ms": round(load_ms, 1), "net": net.as_dict(), "call": call.as_dict(),
             "detections": len(det(img)), "input_hw": list(det.spec.input_hw)}
 
 
 def run_rounds(configs: list[DetectConfig], threads: int = 2, runs: int = 20, warmup: int = 3, rounds: int = 2,
-               call_runs: int = 10, image: str | None = None, log=print) -> dict[str, dict]:
-    """Time every config in `rounds` alternating rounds; returns label|size -> merged figures."""
+               call_runs: int = 10, image: str | None = None, max_s: float | None = None,
+               omp_wait: str | None = None, log=print) -> dict[str, dict]:
+    """Time every config in `rounds` alternating rounds; returns label|size -> merged figures.
+
+    max_s caps each child's timed network runs (see harness.time_call); omp_wait sets OMP_WAIT_POLICY.
+    """
     image = bench_image(image)
     merged: dict[str, dict] = {}
     order = list(configs)
@@ -75,8 +79,8 @@ def run_rounds(configs: list[DetectConfig], threads: int = 2, runs: int = 20, wa
             try:
                 iso = run_isolated("applepheno.bench.detection:_detect_child",
                                    {"sidecar": cfg.sidecar, "backend": cfg.backend, "threads": threads,
-                                    "runs": runs, "warmup": warmup, "call_runs": call_runs, "image": image},
-                                   threads=threads)
+                                    "runs": runs, "warmup": warmup, "call_runs": call_runs, "image": image,
+                                    "max_s": max_s}, threads=threads, omp_wait=omp_wait)
             except Exception as exc:  # noqa: BLE001 - one backend failing must not lose the others' figures
                 entry["error"] = str(exc)
                 log(f"bench: detect {key}: {exc}")
@@ -94,7 +98,7 @@ def run_rounds(configs: list[DetectConfig], threads: int = 2, runs: int = 20, wa
         cfg: DetectConfig = e["config"]
         row = {"label": cfg.label, "backend": cfg.backend, "size": cfg.size_label, "sidecar": cfg.sidecar,
                "model_file": cfg.model_file, "threads": threads, "warmup_per_round": warmup, "rounds": rounds,
-               "image": image, "error": e["error"]}
+               "image": image, "omp_wait_policy": omp_wait or "library default", "error": e["error"]}
         if e["net"]:
             net, call = Timing(e["net"], warmup), Timing(e["call"], 1)
             row.update({"net": {k: v for k, v in net.as_dict().items() if k != "runs_ms"},

@@ -73,17 +73,25 @@ class Timing:
                 "runs_ms": [round(t, 3) for t in self.runs_ms]}
 
 
-def time_call(fn: Callable[[], object], runs: int = 20, warmup: int = 3) -> Timing:
-    """Call fn `warmup` times untimed, then `runs` times, each timed with perf_counter."""
+def time_call(fn: Callable[[], object], runs: int = 20, warmup: int = 3, max_s: float | None = None,
+              min_runs: int = 3) -> Timing:
+    """Call fn `warmup` times untimed, then `runs` times, each timed with perf_counter.
+
+    `max_s` bounds the timed phase on a machine so busy that `runs` would take too long: timing stops
+    once max_s has passed and at least min_runs are done (Timing.n says how many were).
+    """
     if runs < 1:
         raise ValueError("runs must be >= 1")
     for _ in range(warmup):
         fn()
     times = []
+    start = time.perf_counter()
     for _ in range(runs):
         t0 = time.perf_counter()
         fn()
         times.append((time.perf_counter() - t0) * 1000.0)
+        if max_s is not None and len(times) >= min_runs and time.perf_counter() - start > max_s:
+            break
     return Timing(times, warmup)
 
 
@@ -104,11 +112,18 @@ def peak_rss_mib() -> float:
     return kib / 1024.0 if sys.platform.startswith("linux") else kib / 2**20
 
 
-def thread_env(threads: int) -> dict[str, str]:
-    """Environment that pins the BLAS/OpenMP pools of a child process to `threads`."""
+def thread_env(threads: int, omp_wait: str | None = None) -> dict[str, str]:
+    """Environment that pins the BLAS/OpenMP pools of a child process to `threads`.
+
+    omp_wait "passive" makes OpenMP threads (ncnn's libgomp) sleep at barriers instead of spinning: a few
+    percent slower on an idle machine, several times faster when other processes share the cores.
+    """
     env = dict(os.environ)
     for k in THREAD_ENV:
         env[k] = str(int(threads))
+    env.pop("OMP_WAIT_POLICY", None)
+    if omp_wait:
+        env["OMP_WAIT_POLICY"] = omp_wait.upper()
     return env
 
 
@@ -121,10 +136,10 @@ class Isolated:
 
 
 def run_isolated(target: str, kwargs: dict | None = None, threads: int | None = None,
-                 timeout_s: float = 600.0) -> Isolated:
+                 timeout_s: float = 600.0, omp_wait: str | None = None) -> Isolated:
     """Run `module:function(**kwargs)` in a fresh interpreter; its return value must be JSON-able."""
     cmd = [sys.executable, "-m", "applepheno.bench.harness", target, json.dumps(kwargs or {})]
-    env = thread_env(threads) if threads else None
+    env = thread_env(threads, omp_wait) if threads else None
     t0 = time.perf_counter()
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout_s)

@@ -131,21 +131,24 @@ def markdown(results: dict) -> str:
     if _section_head(lines, "Detection per image", de):
         lines.append(f"{de['threads']} threads; network alone (`Detector.run`) and whole call (letterbox + network + "
                      f"decode + NMS); median/p90 over {de['rounds']} rounds x {de['runs_per_round']} runs after "
-                     f"{de['warmup']} warm-up runs per round, the second round in reverse order; image {de['image']}. "
+                     f"{de['warmup']} warm-up runs per round, the second round in reverse order (a process stops "
+                     f"timing after {de.get('max_config_s')} s once 3 runs are done: see the runs column); "
+                     f"OMP_WAIT_POLICY {de.get('omp_wait_policy', 'library default')}; image {de['image']}. "
                      f"Ratios: median / paper's {PAPER_DETECT_MS:.0f} ms, median / FLOP floor. Input 640x480 is "
                      "H x W (portrait, the photos' 3:4).")
         lines.append("")
         rows = []
         for r in de["rows"].values():
             if "net" not in r:
-                rows.append([r["label"], r["size"], f"failed: {r['error']}", "", "", "", "", "", "", r["model_file"]])
+                rows.append([r["label"], r["size"], 0, f"failed: {r['error']}", "", "", "", "", "", "",
+                             r["model_file"]])
                 continue
-            rows.append([r["label"], r["size"], _f(r["net"]["median_ms"]), _f(r["net"]["p90_ms"]),
+            rows.append([r["label"], r["size"], r["net"]["runs"], _f(r["net"]["median_ms"]), _f(r["net"]["p90_ms"]),
                          _f(r["call"]["median_ms"]), _f(r["net_over_190"], 2), _f(r["net_over_floor"], 2),
                          " / ".join(_f(x) for x in r["round_medians_ms"]), _f(r["peak_rss_mib"], 0),
                          r["model_file"]])
-        lines += _table(["backend", "HxW", "net median ms", "net p90 ms", "call median ms", "x 190 ms", "x floor",
-                         "round medians ms", "peak RSS MiB", "model file"], rows)
+        lines += _table(["backend", "HxW", "runs", "net median ms", "net p90 ms", "call median ms", "x 190 ms",
+                         "x floor", "round medians ms", "peak RSS MiB", "model file"], rows)
 
     i8 = results.get("int8")
     if _section_head(lines, "int8 (onnxruntime static quantization)", i8):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 
 import cv2
 import numpy as np
@@ -38,6 +39,9 @@ def test_time_call_counts_warmup_and_runs():
     d = t.as_dict()
     assert d["runs"] == 7 and len(d["runs_ms"]) == 7
     assert d["min_ms"] <= d["median_ms"] <= d["p90_ms"]
+    capped = harness.time_call(lambda: time.sleep(0.02), runs=1000, warmup=0, max_s=0.1, min_runs=3)
+    assert 3 <= capped.n < 1000  # stopped by the time cap, never below min_runs
+    assert harness.time_call(lambda: None, runs=4, warmup=0, max_s=0.0, min_runs=3).n == 3
 
 
 def test_run_isolated_returns_result_and_the_childs_own_peak():
@@ -64,7 +68,8 @@ def test_other_load_and_note():
 
 def test_thread_env_pins_every_pool():
     env = harness.thread_env(2)
-    assert all(env[k] == "2" for k in harness.THREAD_ENV)
+    assert all(env[k] == "2" for k in harness.THREAD_ENV) and "OMP_WAIT_POLICY" not in env
+    assert harness.thread_env(1, "passive")["OMP_WAIT_POLICY"] == "PASSIVE"
 
 
 # ---------------------------------------------------------------------------------------------- FLOPs
@@ -211,7 +216,7 @@ def test_truth_boxes_land_where_the_pipeline_maps_them_back(tmp_path):
 
 # ---------------------------------------------------------------------------------------------- report
 def _row(label, size, median_ms):
-    return {"label": label, "size": size, "net": {"median_ms": median_ms, "p90_ms": median_ms * 1.1},
+    return {"label": label, "size": size, "net": {"median_ms": median_ms, "p90_ms": median_ms * 1.1, "runs": 24},
             "call": {"median_ms": median_ms + 3}, "round_medians_ms": [median_ms], "peak_rss_mib": 100.0,
             "model_file": "m", "net_over_190": median_ms / 190, "net_over_floor": None}
 
