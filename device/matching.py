@@ -93,7 +93,7 @@ class MatchOptions:
     subpixel_iters: int = 2  # a third, finer step is below float32 NCC resolution and only adds noise
     smooth_sigma_px: float = 0.0  # Gaussian prefilter (working px) on template and target, against noise
     flat_drop: float = 0.02  # the peak's plateau is where the NCC stays within this of the best ...
-    max_plateau_px: float = 6.0  # ... and a plateau wider than this (input px) is "flat"
+    max_plateau_px: float = 6.0  # ... and a plateau wider than this (input px, x target_upsample / 2) is "flat"
     # The virtual-focal ultra-wide image is an upsampled, blurrier copy; blurring the template to match
     # (sigma = 0.35 x the upsampling factor, measured on Middlebury) raises NCC and sub-pixel accuracy.
     target_upsample: float = 1.0  # virtual px per ultra-wide px (VirtualCamera.ultrawide_scale), if > 1
@@ -435,7 +435,8 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
     d, c = fr.d_c(float(a_f[0]) + (j0 + dj) / s, float(e_f[0]) + (i0 + di) / s)
     sharp_1 = 0.5 * sharp  # NCC drop one working px from the vertex, of the fitted parabola
 
-    if sharp_1 < opt.min_sharpness or plateau_px > opt.max_plateau_px:
+    # An upsampled (blurrier) target widens every peak; allow for it.
+    if sharp_1 < opt.min_sharpness or plateau_px > opt.max_plateau_px * max(1.0, opt.target_upsample / 2):
         return fail("flat", d, score, second, sharp_1, c, s)
     if score < opt.min_score:
         return fail("low score", d, score, second, sharp_1, c, s)
