@@ -1,0 +1,86 @@
+"""The training CLI end to end on a tiny synthetic set: outputs, a kill and --resume, `applepheno val`."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from applepheno.cli import main
+from applepheno.train.model import load_checkpoint
+from applepheno.train.toydata import make_toy_dataset
+
+FAST = ["--imgsz", "64", "--variant", "n", "--workers", "0", "--batch", "2", "--no-cache"]
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def epochs_in(results_csv: Path) -> list[int]:
+    with open(results_csv) as f:
+        return [int(r["epoch"]) for r in csv.DictReader(f)]
+
+
+def test_missing_data_yaml_is_a_one_line_user_error(tmp_path, capsys):
+    assert main(["train", "--data", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no data.yaml" in err and str(tmp_path) in err
+
+
+def test_train_outputs_then_val_cli(tmp_path, capsys):
+    data = make_toy_dataset(tmp_path / "toy", n_train=4, n_val=2, size_px=64, seed=0).parent
+    rc = main(["train", "--data", str(data), "--epochs", "2", *FAST, "--project", str(tmp_path / "runs"),
+               "--name", "a"])
+    assert rc == 0
+    run = tmp_path / "runs" / "a"
+    for f in ("results.csv", "results.png", "PR_curve.png", "val_best.txt", "args.yaml", "weights/last.pt"):
+        assert (run / f).is_file(), f
+    assert epochs_in(run / "results.csv") == [0, 1]
+    best = torch.load(run / "weights" / "best.pt", weights_only=True)
+    assert best["optimizer"] is None and best["names"] == ["fruit", "graft", "trunk", "whole_tree"]
+    assert next(iter(best["state_dict"].values())).dtype == torch.float16
+    last = torch.load(run / "weights" / "last.pt", weights_only=True)
+    assert last["epoch"] == 1 and last["optimizer"] is not None and last["ema"]["updates"] >= 1
+    assert set(last) >= {"model_yaml", "state_dict", "names", "imgsz", "epoch", "best_fitness", "optimizer",
+                         "ema", "train_args"}
+    assert load_checkpoint(run / "weights" / "best.pt").imgsz == 64
+    capsys.readouterr()
+    assert main(["val", "--weights", str(run / "weights" / "best.pt"), "--data", str(data)]) == 0
+    out = capsys.readouterr().out
+    assert "AP50-95" in out and "NMS: conf>0.001, IoU 0.6" in out
+    # the same name again gets a fresh numbered folder instead of overwriting
+    assert main(["train", "--data", str(data), "--epochs", "1", *FAST, "--project", str(tmp_path / "runs"),
+                 "--name", "a"]) == 0
+    assert (tmp_path / "runs" / "a2" / "weights" / "last.pt").is_file()
+
+
+def test_killed_run_resumes_without_gaps_or_repeats(tmp_path):
+    data = make_toy_dataset(tmp_path / "toy", n_train=4, n_val=2, size_px=64, seed=1).parent
+    run = tmp_path / "runs" / "k"
+    cmd = [sys.executable, "-m", "applepheno", "train", "--data", str(data), "--epochs", "8", *FAST,
+           "--project", str(tmp_path / "runs"), "--name", "k"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if (run / "results.csv").exists() and len(epochs_in(run / "results.csv")) >= 2:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert (run / "weights" / "last.pt").is_file()
+    done = torch.load(run / "weights" / "last.pt", weights_only=True)["epoch"]
+    assert done < 7, "the run finished before it could be killed"
+    assert main(["train", "--resume", str(run / "weights" / "last.pt")]) == 0
+    assert epochs_in(run / "results.csv") == list(range(8))
+    assert torch.load(run / "weights" / "last.pt", weights_only=True)["epoch"] == 7
