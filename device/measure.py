@@ -40,6 +40,9 @@ class MeasureOptions:
     tree_depth: str = "trunk"  # or "whole-tree" (the paper: the whole-tree box's own match)
     surface_to_centre: bool = True  # matches see the near surface; add the radius for the centre depth
     graft_to_trunk_ratio: float = GRAFT_TO_TRUNK_RATIO
+    stem_depth: bool = True  # trunk and graft at the median depth of all stem matches (not one box's own)
+    trunk_height_mm: float = 100.0  # where the trunk diameter is read: this far above the graft (section 2.1)
+    edges: bool = True  # read stem widths from the silhouette edges when the pipeline provides them
 
 
 @dataclass
@@ -118,6 +121,28 @@ class Phenotypes:
         }
 
 
+@dataclass(frozen=True)
+class StemProbe:
+    """Where to read the stem's width in the main photo: a band of rows about (x, y), along the lean."""
+
+    x_px: float
+    y_px: float
+    expected_width_px: float  # horizontal width the boxes suggest
+    band_px: float
+    lean_deg: float
+    lean_sign: float  # +1: the stem's top leans to +x
+
+
+@dataclass(frozen=True)
+class StemEdges:
+    """Horizontal stem widths (main-photo px) read from silhouette edges at the probes, None where unread."""
+
+    trunk_width_px: float | None
+    trunk_probe: StemProbe | None
+    graft_width_px: float | None
+    graft_probe: StemProbe | None
+
+
 def nearest_depth(obj: ObjectDepth, others: list[ObjectDepth],
                   prefer: tuple[str, ...] = ()) -> tuple[float | None, str | None]:
     """Section 2.7: a rejected match borrows the depth of the closest well-matched object.
@@ -163,41 +188,110 @@ def _centre_depth(surface_depth_mm: float, size_per_depth: float, enabled: bool)
     return surface_depth_mm / (1.0 - size_per_depth / 2.0) if enabled else surface_depth_mm
 
 
+def _lean(trunks: list[ObjectDepth]) -> tuple[float, float]:
+    """Lean of the stem from the centres of its two lowest trunk boxes (section 2.6), and its side."""
+    order = sorted(trunks, key=lambda t: t.box[3], reverse=True)
+    if len(order) < 2:
+        return 0.0, 1.0
+    lower, upper = order[0].center, order[1].center
+    return inclination_deg(lower, upper), 1.0 if upper[0] >= lower[0] else -1.0
+
+
+def stem_depth(objects: list[ObjectDepth]) -> tuple[float | None, str | None]:
+    """Median depth of every trunk and graft match: one stem, one depth, less noise than any one box."""
+    stem = [o for o in objects if o.cls_name in ("trunk", "graft") and o.depth_mm is not None]
+    if not stem:
+        return None, None
+    return float(np.median([o.depth_mm for o in stem])), "stem median (" + ",".join(
+        f"{o.cls_name}#{o.index}" for o in stem) + ")"
+
+
+def stem_probes(objects: list[ObjectDepth], cam: Intrinsics,
+                opts: MeasureOptions | None = None) -> tuple[StemProbe | None, list[StemProbe]]:
+    """Where the trunk (trunk_height_mm above the graft) and the graft union should be read."""
+    opts = opts or MeasureOptions()
+    objects = select_target(objects, cam)
+    trunks = [o for o in objects if o.cls_name == "trunk"]
+    grafts = [o for o in objects if o.cls_name == "graft"]
+    depth, _ = stem_depth(objects)
+    if depth is None:
+        depth = next((o.depth_mm for o in objects if o.depth_mm is not None), None)
+    lean, sign = _lean(trunks)
+    a = math.radians(lean)
+    graft = max(grafts, key=lambda g: g.score) if grafts else None
+    trunk_probe = None
+    if trunks and depth is not None:
+        order = sorted(trunks, key=lambda t: t.box[3], reverse=True)
+        d_px = trunk_diameter_from_box(order[0].width, order[0].height, lean) / max(math.cos(a), 0.5)
+        if graft is not None:
+            up_px = opts.trunk_height_mm * cam.focal_px / depth
+            gx, gy = graft.center
+            x, y = gx + sign * up_px * math.sin(a), gy - up_px * math.cos(a)
+        else:
+            x, y = order[0].center
+        trunk_probe = StemProbe(x, y, d_px, max(3.0, 0.8 * d_px), lean, sign)
+    graft_probes = []
+    if graft is not None:
+        gx, gy = graft.center
+        h = graft.height
+        for f in (-0.3, -0.15, 0.0, 0.15, 0.3):
+            graft_probes.append(StemProbe(gx, gy + f * h, graft.width / max(math.cos(a), 0.5),
+                                          max(3.0, 0.15 * h), lean, sign))
+    return trunk_probe, graft_probes
+
+
 def measure_trunk(trunks: list[ObjectDepth], objects: list[ObjectDepth], cam: Intrinsics,
-                  opts: MeasureOptions) -> tuple[Value, float | None]:
+                  opts: MeasureOptions, edges: StemEdges | None = None) -> tuple[Value, float | None]:
     if not trunks:
         return Value(None, MISSING), None
     order = sorted(trunks, key=lambda t: t.box[3], reverse=True)
     lowest = order[0]
-    incl = inclination_deg(order[0].center, order[1].center) if len(order) > 1 else 0.0
+    incl, _ = _lean(trunks)
+    detail = {"method": opts.trunk_method}
+    cx, cy = lowest.center
     if opts.trunk_method == "paper-cos":
         d_px = trunk_diameter_paper(lowest.width, incl)
+    elif opts.edges and edges is not None and edges.trunk_width_px is not None:
+        d_px = edges.trunk_width_px * math.cos(math.radians(incl))
+        cx, cy = edges.trunk_probe.x_px, edges.trunk_probe.y_px
+        detail["method"] = f"silhouette edges {opts.trunk_height_mm:.0f} mm above the graft"
     else:
         d_px = trunk_diameter_from_box(lowest.width, lowest.height, incl)
-    depth, src = _depth_for(lowest, objects, prefer=("graft", "trunk"))
+    depth, src = (None, None)
+    if opts.stem_depth and opts.trunk_method != "paper-cos":
+        depth, src = stem_depth(objects)
+    if depth is None:
+        depth, src = _depth_for(lowest, objects, prefer=("graft", "trunk"))
     if depth is None:
         return Value(None, MISSING, detail={"reason": "no depth for the trunk or any other object"}), incl
-    cx, cy = lowest.center
     # Back-project rather than D * w / f: the rays of an off-centre trunk are not parallel to the axis.
     ratio = _width_mm(cx, cy, d_px, 1.0, cam)  # mm of diameter per mm of depth
     d_mm = _centre_depth(depth, ratio, opts.surface_to_centre) * ratio
-    flag = MEASURED if src.startswith("own-match") else src
-    return Value(d_mm, flag, depth, src, {"diameter_px": round(d_px, 2), "method": opts.trunk_method}), incl
+    flag = MEASURED if not src.startswith("fallback") else src
+    detail["diameter_px"] = round(d_px, 2)
+    return Value(d_mm, flag, depth, src, detail), incl
 
 
 def measure_graft(grafts: list[ObjectDepth], objects: list[ObjectDepth], cam: Intrinsics,
-                  opts: MeasureOptions) -> Value:
+                  opts: MeasureOptions, edges: StemEdges | None = None, incl: float | None = None) -> Value:
     if not grafts:
         return Value(None, MISSING)
     graft = max(grafts, key=lambda g: g.score)
-    depth, src = _depth_for(graft, objects, prefer=("trunk", "graft"))
+    depth, src = (None, None)
+    if opts.stem_depth:
+        depth, src = stem_depth(objects)
+    if depth is None:
+        depth, src = _depth_for(graft, objects, prefer=("trunk", "graft"))
     if depth is None:
         return Value(None, MISSING, detail={"reason": "no depth for the graft or any other object"})
     cx, cy = graft.center
-    ratio = _width_mm(cx, cy, graft.width, 1.0, cam)
+    d_px, method = graft.width, "box width"
+    if opts.edges and edges is not None and edges.graft_width_px is not None:
+        d_px, method = edges.graft_width_px * math.cos(math.radians(incl or 0.0)), "silhouette edges"
+    ratio = _width_mm(cx, cy, d_px, 1.0, cam)
     d_mm = _centre_depth(depth, ratio, opts.surface_to_centre) * ratio
-    flag = MEASURED if src.startswith("own-match") else src
-    return Value(d_mm, flag, depth, src, {"diameter_px": round(graft.width, 2)})
+    flag = MEASURED if not src.startswith("fallback") else src
+    return Value(d_mm, flag, depth, src, {"diameter_px": round(d_px, 2), "method": method})
 
 
 def tree_depth(objects: list[ObjectDepth], opts: MeasureOptions) -> tuple[float | None, str | None]:
@@ -207,11 +301,9 @@ def tree_depth(objects: list[ObjectDepth], opts: MeasureOptions) -> tuple[float 
         if trees:
             t = max(trees, key=lambda o: o.score)
             return t.depth_mm, f"own-match:whole_tree#{t.index}"
-    stem = [o for o in objects if o.cls_name in ("trunk", "graft") and o.depth_mm is not None]
-    if stem:
-        depths = np.array([o.depth_mm for o in stem])
-        return float(np.median(depths)), "trunk+graft median (" + ",".join(
-            f"{o.cls_name}#{o.index}" for o in stem) + ")"
+    depth, src = stem_depth(objects)
+    if depth is not None:
+        return depth, src
     others = [o for o in objects if o.depth_mm is not None and o.cls_name != "whole_tree"]
     if others:
         return float(np.median([o.depth_mm for o in others])), "fallback:median-of-fruit"
@@ -290,14 +382,14 @@ def select_target(objects: list[ObjectDepth], cam: Intrinsics) -> list[ObjectDep
 
 
 def measure_tree(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptions | None = None,
-                 down: np.ndarray | None = None) -> Phenotypes:
+                 down: np.ndarray | None = None, edges: StemEdges | None = None) -> Phenotypes:
     """All five phenotypes of one tree; `cam` are the full-resolution main-photo intrinsics."""
     opts = opts or MeasureOptions()
     objects = select_target(objects, cam)
     trunks = [o for o in objects if o.cls_name == "trunk"]
     grafts = [o for o in objects if o.cls_name == "graft"]
-    trunk, incl = measure_trunk(trunks, objects, cam, opts)
-    graft = measure_graft(grafts, objects, cam, opts)
+    trunk, incl = measure_trunk(trunks, objects, cam, opts, edges)
+    graft = measure_graft(grafts, objects, cam, opts, edges, incl)
     ratio = opts.graft_to_trunk_ratio
     if trunk.value_mm is None and graft.value_mm is not None:
         trunk = Value(graft.value_mm / ratio, f"fallback:graft/{ratio}", graft.depth_mm, graft.depth_source)

@@ -10,11 +10,22 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from applepheno.device.matching import MatchResult, disparity_range_px, match_box
-from applepheno.device.measure import MeasureOptions, ObjectDepth, Phenotypes, measure_tree
+from applepheno.device.measure import (
+    MeasureOptions,
+    ObjectDepth,
+    Phenotypes,
+    StemEdges,
+    StemProbe,
+    measure_tree,
+    select_target,
+    stem_probes,
+)
 from applepheno.device.pair import RecordedPair, load_images, read_pair
+from applepheno.device.refine import stem_width
 from applepheno.device.virtual_focal import (
     VirtualPair,
     choose_jpeg_reduction,
@@ -34,6 +45,11 @@ class PipelineOptions:
     measure: MeasureOptions = field(default_factory=MeasureOptions)
     calibration: object | None = None  # applepheno.device.calibration.Calibration
     self_calibrate: bool = False
+
+
+# Template shapes per class: a box holds background at other depths around a round or thin object;
+# only its core is matched (the stem's central half in width, a fruit's inscribed square).
+CLASS_TEMPLATE_FRACTION = {"trunk": (0.5, 1.0), "graft": (0.5, 0.8), "fruit": (0.7, 0.7)}
 
 
 @dataclass
@@ -111,6 +127,31 @@ def _virtual_pair(pair: RecordedPair, main_img, uw_img, main_dec, uw_dec, rotati
                               main_native=pair.main.intrinsics, rotation=rotation, distortion=distortion)
 
 
+def _probe_width(gray, probe: StemProbe, cam) -> float | None:
+    """Read one probe in the virtual main image; the width comes back in main-photo px."""
+    (x, y), = cam.from_main_px([[probe.x_px, probe.y_px]])
+    s = cam.main_scale
+    r = stem_width(gray, x, y, probe.expected_width_px * s, probe.band_px * s, probe.lean_deg, probe.lean_sign)
+    if not r.ok:
+        return None
+    # An edge pair far from what the boxes say is a branch, a leaf or the ground, not the stem.
+    if not 0.6 < r.width_px / (probe.expected_width_px * s) < 1.6:
+        return None
+    return r.width_px / s
+
+
+def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts: MeasureOptions) -> StemEdges:
+    trunk_probe, graft_probes = stem_probes(objects, main_cam, opts)
+    if not opts.edges or (trunk_probe is None and not graft_probes):
+        return StemEdges(None, trunk_probe, None, None)
+    gray = cv2.cvtColor(vp.main, cv2.COLOR_BGR2GRAY) if vp.main.ndim == 3 else vp.main
+    trunk_w = _probe_width(gray, trunk_probe, vp.camera) if trunk_probe else None
+    graft_ws = [w for w in (_probe_width(gray, p, vp.camera) for p in graft_probes) if w is not None]
+    # The union's diameter is its widest section; the middle of three readings tames a noisy one.
+    graft_w = float(sorted(graft_ws)[-2]) if len(graft_ws) >= 3 else (max(graft_ws) if graft_ws else None)
+    return StemEdges(trunk_w, trunk_probe, graft_w, graft_probes[len(graft_probes) // 2] if graft_probes else None)
+
+
 def decode_pair(pair: RecordedPair, opts: PipelineOptions):
     """Decode both photos, the main one as small as the working focal allows, the two in parallel."""
     if opts.mode == "paper":
@@ -159,8 +200,9 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     for det in detections:
         x1, y1, x2, y2 = det.box
         (mx1, my1), (mx2, my2) = cam.to_main_px([[x1, y1], [x2, y2]])
+        extra = {"center_frac": CLASS_TEMPLATE_FRACTION[det.name]} if det.name in CLASS_TEMPLATE_FRACTION else {}
         m = match_box(vp.main, vp.ultrawide, det.box, baseline_dir=cam.baseline_dir,
-                      min_disp_px=d_min, max_disp_px=d_max)
+                      min_disp_px=d_min, max_disp_px=d_max, **extra)
         depth = None
         if m.ok and m.disparity_px is not None:
             # The calibration's offset is in the virtual pixels of its own working focal; scale it here.
@@ -177,7 +219,8 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
         for i, d in enumerate(detected)
     ]
     down = pair.gravity_main if opts.use_capture else None
-    phen = measure_tree(objects, pair.main.intrinsics, opts.measure, down)
+    edges = read_stem_edges(vp, select_target(objects, pair.main.intrinsics), pair.main.intrinsics, opts.measure)
+    phen = measure_tree(objects, pair.main.intrinsics, opts.measure, down, edges)
     t5 = time.perf_counter()
     timings["measure"] = (t5 - t4) * 1000
     timings["total"] = (t5 - t0) * 1000

@@ -85,10 +85,18 @@ def test_rejected_match_borrows_nearest_depth_and_says_so():
     graft = sphere_box((0.0, 1000.0, 2500.0), 65.0, 50.0)
     far_fruit = sphere_box((600.0, -800.0, 2400.0), 70.0, 70.0)
     objects = [obj(0, "trunk", trunk, None), obj(1, "graft", graft, 2467.5), obj(2, "fruit", far_fruit, 2365.0)]
-    ph = measure_tree(objects, CAM)
+    ph = measure_tree(objects, CAM, MeasureOptions(stem_depth=False))
     assert ph.trunk_diameter.flag == "fallback:depth-of-graft#1"
     assert ph.trunk_diameter.depth_mm == pytest.approx(2467.5)
     assert ph.trunk_diameter.value_mm == pytest.approx(30.0, rel=0.03)
+    # by default the stem is one object: the trunk takes the median of the stem's good matches
+    ph = measure_tree(objects, CAM)
+    assert ph.trunk_diameter.flag == "measured"
+    assert ph.trunk_diameter.depth_source == "stem median (graft#1)"
+    # a fruit whose match failed borrows the nearest fruit's depth, and says so
+    objects.append(obj(3, "fruit", sphere_box((640.0, -700.0, 2400.0), 70.0, 70.0), None))
+    ph = measure_tree(objects, CAM)
+    assert ph.fruits[1].horizontal.flag == "fallback:depth-of-fruit#2"
 
 
 def test_no_detections_gives_missing_flags():
