@@ -132,8 +132,8 @@ def test_clean_pairs_within_half_px(results):
 def test_degraded_ultrawide_like_target(results):
     s = results[("all", True)]
     # Measured (seeds 100-103): accepted and < 0.5 px 0.63, any < 0.5 px 0.67, < 1 px 0.88, accepted 0.93,
-    # of the accepted 0.90 within 1 px. Sub-pixel accuracy is lost mainly to the JPEG at the small size
-    # (without JPEG and noise ~0.74 within 0.5 px; at 2-3x downscaling ~0.86).
+    # of the accepted 0.90 within 1 px. Sub-pixel accuracy is lost mostly to the 3-5x downscaling itself
+    # (without noise and JPEG 0.75 within 0.5 px; downscaled 2-3x 0.85); JPEG q90 costs ~7 points more.
     assert s["ok_within_0.5"] >= 0.55, s
     assert s["within_1"] >= 0.83, s
     assert s["accepted_within_1"] >= 0.85, s  # what is accepted is mostly right
