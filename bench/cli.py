@@ -318,7 +318,8 @@ def run(args: argparse.Namespace) -> int:
                     traceback.print_exc()
                 sec = {"not_run": f"failed: {exc}"}
         sec["meta"] = {"command": command, "generated_utc": _now(), "wall_s": round(time.perf_counter() - t0, 1),
-                       "other_load_cores": round(load.cores, 2), "quick": bool(args.quick),
+                       "other_load_cores": round(load.cores, 2), "own_cpu_s": round(load.own_cpu_s, 1),
+                       "quick": bool(args.quick),
                        "note": load_note(load.cores, cores) if name in TIMED else None}
         results[name] = sec
     if b._models is not None:

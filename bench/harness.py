@@ -233,12 +233,13 @@ class OtherLoad:
 
     def __enter__(self) -> OtherLoad:
         self.t0, self.sys0, self.own0 = time.perf_counter(), _system_busy_s(), _own_cpu_s()
-        self.cores = 0.0
+        self.cores = self.own_cpu_s = 0.0
         return self
 
     def __exit__(self, *exc) -> None:
         wall = max(time.perf_counter() - self.t0, 1e-6)
-        other = (_system_busy_s() - self.sys0) - (_own_cpu_s() - self.own0)
+        self.own_cpu_s = _own_cpu_s() - self.own0
+        other = (_system_busy_s() - self.sys0) - self.own_cpu_s
         self.cores = max(other, 0.0) / wall
 
 

@@ -134,8 +134,8 @@ def markdown(results: dict) -> str:
                      f"{de['warmup']} warm-up runs per round, the second round in reverse order (a process stops "
                      f"timing after {de.get('max_config_s')} s once 3 runs are done: see the runs column); "
                      f"OMP_WAIT_POLICY {de.get('omp_wait_policy', 'library default')}; image {de['image']}. "
-                     f"Ratios: median / paper's {PAPER_DETECT_MS:.0f} ms, median / FLOP floor. Input 640x480 is "
-                     "H x W (portrait, the photos' 3:4).")
+                     f"Ratios: median / paper's {PAPER_DETECT_MS:.0f} ms, median / FLOP floor (the fp32 floor, also "
+                     "for int8, whose arithmetic peaks higher). Input 640x480 is H x W (portrait, the photos' 3:4).")
         lines.append("")
         rows = []
         for r in de["rows"].values():
