@@ -19,9 +19,10 @@ shifts this takes the worst error from ~0.035 px (plain parabola) to ~0.003 px; 
 keeps the plain fit for comparison.
 
 Rejection (ok=False, reason): "template too small", "textureless" (flat template), "out of range" (the
-peak sits on the edge of the disparity range or the search leaves the image), "flat" (the NCC hardly
-changes along the baseline: a plateau or a blunt peak, e.g. an edge parallel to the baseline), "low score",
-"ambiguous" (another, separate peak nearly as good: repeated texture, or the wrong scene).
+search runs two samples past each end of the disparity range, and the NCC is still climbing where it, or
+the image, ends; or the refined peak lies outside the range), "flat" (the NCC hardly changes along the
+baseline: a plateau or a blunt peak, e.g. an edge parallel to the baseline), "low score", "ambiguous"
+(another, separate peak nearly as good: repeated texture, or the wrong scene).
 
 Score: zero-mean normalised cross-correlation (cv2.TM_CCOEFF_NORMED), in [-1, 1].
 """
@@ -42,8 +43,9 @@ REASONS = ("template too small", "textureless", "out of range", "low score", "am
 
 # Template crops that keep a detection on its object. A trunk or graft box is the trunk plus background at
 # its sides (often better textured than bark: on simulator pairs it pulled trunk disparity 0.65 px low,
-# ~13 % of depth, and the centre half of the width removed that); a whole-tree box is mostly background.
-# Fruit boxes are small, and cropping them costs more texture than it removes background.
+# ~13 % of depth, and the centre half of the width removed that); a whole-tree box is mostly background,
+# its centre mostly the tree's own trunk and canopy. Fruit boxes are small, and cropping them costs more
+# texture than it removes background.
 CLASS_OPTIONS: dict[str, dict] = {
     "fruit": {},
     "graft": {"center_frac": (0.5, 1.0)},
