@@ -425,18 +425,20 @@ def make_light(rng: np.random.Generator) -> Light:
 
 
 def fit_distance_and_tilt(tree_height_mm: float, camera_height_mm: float, distance_mm: float,
-                          vfov_half_deg: float, max_distance_mm: float = 4000.0) -> tuple[float, float]:
+                          vfov_half_deg: float, max_distance_mm: float = 4000.0,
+                          pitch_jitter_deg: float = 0.0) -> tuple[float, float]:
     """Distance and upward tilt that keep root and top of the tree in the main view, tilting as little as possible.
 
-    The phone looks horizontally when the tree fits that way; otherwise it moves back (up to
-    max_distance_mm) and tilts up just enough (the photographer centres the tree in the preview).
+    The phone looks horizontally when the tree fits that way; otherwise it tilts up just enough, and
+    if root and top do not fit in the field at all it moves back (up to max_distance_mm). Margins: leaves
+    above the top, the crown reaching ~0.4 m towards the camera, and the random pitch jitter on top.
     """
-    half = math.radians(0.9 * vfov_half_deg)
-    top = tree_height_mm + 150.0 - camera_height_mm
+    half = math.radians(0.92 * vfov_half_deg - pitch_jitter_deg)
+    top = tree_height_mm + 250.0 - camera_height_mm
     bottom = camera_height_mm + 150.0
 
     def extent(d: float) -> tuple[float, float]:
-        return math.atan2(top, d), math.atan2(bottom, d)
+        return math.atan2(top, d - 400.0), math.atan2(bottom, d - 150.0)
 
     d = distance_mm
     while sum(extent(d)) > 2 * half and d < max_distance_mm:
@@ -452,8 +454,9 @@ def make_rig(rng: np.random.Generator, knobs: Knobs, tree_height_mm: float, dist
     dist = float(distance_mm if distance_mm is not None else rng.uniform(*knobs.distance_range_mm))
     aim = 0.0
     if knobs.aim_to_fit:
+        # A tall tree seen by a narrow camera may need the photographer to step back beyond 4 m.
         dist, aim = fit_distance_and_tilt(tree_height_mm, cam_h, dist, vfov_half_deg,
-                                          max(4000.0, knobs.distance_range_mm[1]))
+                                          max(5000.0, knobs.distance_range_mm[1]), knobs.pitch_max_deg + 0.5)
     pitch = aim + float(rng.uniform(-knobs.pitch_max_deg, knobs.pitch_max_deg))
     roll = float(rng.uniform(-knobs.roll_max_deg, knobs.roll_max_deg))
     mis = tuple(float(v) for v in rng.uniform(-knobs.misalign_max_deg, knobs.misalign_max_deg, 3))

@@ -137,3 +137,20 @@ def test_virtual_focal_pair_has_the_baseline_disparity() -> None:
     k = int(np.argmin((xs - m.cx_px) ** 2 + (ys - m.cy_px) ** 2))
     far_shift = _match_shift(gm, gu, (xs[k] + 0.5) * s - 0.5, (ys[k] + 0.5) * s - 0.5, half=12, search=4)
     assert -far_shift == pytest.approx(focal * prof.baseline_length_mm / far_z, abs=0.3)
+
+
+@pytest.mark.parametrize("phone", list_profiles())
+def test_target_tree_fits_the_main_image_root_to_top(phone: str) -> None:
+    from applepheno.sim.truth import tree_box
+
+    prof = load_profile(phone)
+    for i in range(12):
+        scene = pair_scene(prof, [31, i], Knobs())
+        main, _ = make_cameras(prof, scene.rig, 0.02)
+        tree = scene.trees[scene.target]
+        x1, y1, x2, y2 = tree_box(tree, main)
+        assert y1 >= 0 and y2 <= main.height_px, (i, scene.rig.distance_mm, tree.height_mm)
+        assert 1500 <= scene.rig.distance_mm <= 5000
+        # Centred: the trunk at the graft is near the middle third of the image width.
+        gx = main.project(main.to_cam(tree.trunk.point(tree.graft_height_mm)))[0]
+        assert main.width_px / 3 < gx < 2 * main.width_px / 3
