@@ -30,7 +30,8 @@ import cv2
 import numpy as np
 
 from applepheno.device import calibration as cal
-from applepheno.device.camera2 import euler_deg_from_rotation, opencv_from_android_distortion
+from applepheno.device.camera2 import android_undistort_points, euler_deg_from_rotation, opencv_from_android_distortion
+from applepheno.device.geometry import Intrinsics
 from applepheno.device.pair import find_pairs, load_images, read_pair
 from applepheno.device.virtual_focal import choose_jpeg_reduction
 
@@ -56,6 +57,38 @@ def truth_weak_calibration(truth: dict, baseline_mm: tuple, off_deg: float = 0.2
                            uw_distortion_opencv=dist_cv)
 
 
+APPLES = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "apples" / "images"
+
+
+def far_scene_capture(truth: dict, main: Intrinsics, uw: Intrinsics, baseline_mm: tuple, seed: int,
+                      ) -> cal.CalibrationCapture:
+    """A far-scene capture of the same unit (the pair's rendered misalignment and distortion): real orchard
+    photos on a sphere at infinity, seen by both cameras, with sensor noise and JPEG. A stand-in for the
+    simulator's calibration scene."""
+    tiles = [cv2.imread(str(p)) for p in sorted(APPLES.glob("*.jpg"))[20:24]]
+    texture = np.vstack([np.hstack(tiles[:2]), np.hstack(tiles[2:])])
+    r_main_from_uw = np.array(truth["camera"]["rotation_main_from_uw"])
+    kappa = tuple(truth["knobs"]["drawn"]["uw_distortion_android_upright"])
+    tex_f = 0.5 * texture.shape[1] / 0.75  # the texture spans +-0.75 (normalised) before it repeats mirrored
+    rng = np.random.default_rng(seed)
+
+    def view(cam: Intrinsics, rot: np.ndarray, kap: tuple | None) -> np.ndarray:
+        xs, ys = np.meshgrid(np.arange(cam.width_px, dtype=np.float64), np.arange(cam.height_px, dtype=np.float64))
+        xy = np.stack([(xs - cam.cx_px) / cam.focal_px, (ys - cam.cy_px) / cam.focal_px], -1)
+        if kap is not None:
+            xy = android_undistort_points(xy, kap)
+        world = np.concatenate([xy, np.ones_like(xs)[..., None]], -1) @ rot.T
+        th, tw = texture.shape[:2]
+        mx = (tex_f * world[..., 0] / world[..., 2] + (tw - 1) / 2).astype(np.float32)
+        my = (tex_f * world[..., 1] / world[..., 2] + (th - 1) / 2).astype(np.float32)
+        img = cv2.remap(texture, mx, my, cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT101).astype(np.float32)
+        img = np.clip(img + rng.normal(0, 2.0, img.shape), 0, 255).astype(np.uint8)
+        return cv2.imdecode(cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 92])[1], cv2.IMREAD_COLOR)
+
+    return cal.CalibrationCapture(view(main, np.eye(3), None), main, view(uw, r_main_from_uw, kappa), uw,
+                                  tuple(baseline_mm), name="far scene (bench)")
+
+
 def evaluate_pair(folder: Path, opts: cal.EstimateOptions, mode: str = "self") -> dict:
     truth = json.loads((folder / "truth.json").read_text())
     r_true = np.array(truth["camera"]["rotation_main_from_uw"])
@@ -65,7 +98,13 @@ def evaluate_pair(folder: Path, opts: cal.EstimateOptions, mode: str = "self") -
     reduce = choose_jpeg_reduction(mi.width_px, mi.width_px * cam.focal_px / mi.focal_px)
     main_img, uw_img, main_dec, uw_dec = load_images(pair, main_reduce=reduce)
     t0 = time.perf_counter()
-    calib = truth_weak_calibration(truth, pair.baseline_mm) if mode == "truth-weak" else None
+    calib = None
+    if mode == "truth-weak":
+        calib = truth_weak_calibration(truth, pair.baseline_mm)
+    elif mode == "far-scene":
+        far = far_scene_capture(truth, cal.feature_camera(mi, ui, opts.max_side_px, 1.0), ui, pair.baseline_mm,
+                                seed=len(str(folder)))
+        calib = cal.calibrate([far], phone=pair.phone or "", opts=opts)
     est = cal.refine_per_pair(main_img, main_dec, uw_img, uw_dec, pair.baseline_mm, calib, opts=opts)
     seconds = time.perf_counter() - t0
     out = {"pair": str(folder), "ok": est.ok, "reason": est.reason, "seconds": round(seconds, 2),
@@ -78,9 +117,13 @@ def evaluate_pair(folder: Path, opts: cal.EstimateOptions, mode: str = "self") -
         out["sigma_deg"] = list(est.sigma_deg)
         out["weak_axis"] = est.weak_axis
         out["weak_fixed"] = est.weak_fixed
-        # Depth error from the weak angle alone (first order): a * Z / B.
-        out["depth_error_pct_from_weak"] = float(100 * math.radians(err[weak]) * out["distance_mm"]
-                                                 / pair.baseline_length_mm)
+        # Depth error from the weak angle (and the calibration's disparity offset) alone, first order: a turn
+        # a about the weak axis shifts points along the baseline by ~f*a against a disparity f*B/Z.
+        shift_rad = math.radians(err[weak])
+        if calib is not None and calib.offset_estimated:
+            shift_rad -= calib.disparity_offset_px / calib.focal_px
+            out["disparity_offset_px"] = calib.disparity_offset_px
+        out["depth_error_pct_from_weak"] = float(100 * shift_rad * out["distance_mm"] / pair.baseline_length_mm)
         k_true = truth.get("knobs", {}).get("drawn", {}).get("uw_distortion_android_upright")
         if est.uw_distortion_android and k_true:
             out["k1_estimated"], out["k1_true"] = est.uw_distortion_android[0], k_true[0]
@@ -132,9 +175,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--phone", default="xiaomi-10")
     ap.add_argument("--upsample", type=float, default=cal.EstimateOptions.upsample,
                     help="feature camera focal <= ultra-wide focal * this (default %(default)s)")
-    ap.add_argument("--mode", choices=("self", "truth-weak"), default="self",
-                    help="self: per-pair self-calibration alone (must-show (c)); truth-weak: refinement on top of "
-                         "a calibration with the rendered weak angle and distortion (a stand-in for (b))")
+    ap.add_argument("--mode", choices=("self", "truth-weak", "far-scene"), default="self",
+                    help="self: per-pair self-calibration alone (must-show (c)); far-scene: calibrate from a far "
+                         "capture of the same unit (rendered here), then refine per pair (stand-in for (b)); "
+                         "truth-weak: refinement on top of the rendered weak angle and distortion")
+    ap.add_argument("--threshold-px", type=float, default=cal.EstimateOptions.threshold_px,
+                    help="inlier Sampson distance, px at the feature focal (default %(default)s)")
     ap.add_argument("--json", type=Path, help="write the per-pair rows here")
     args = ap.parse_args(argv)
     folder = args.pairs
@@ -147,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     if not pairs:
         print(f"{folder}: no pairs", file=sys.stderr)
         return 2
-    opts = cal.EstimateOptions(upsample=args.upsample)
+    opts = cal.EstimateOptions(upsample=args.upsample, threshold_px=args.threshold_px)
     rows = [evaluate_pair(p, opts, args.mode) for p in pairs]
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))
