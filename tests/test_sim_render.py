@@ -154,3 +154,32 @@ def test_target_tree_fits_the_main_image_root_to_top(phone: str) -> None:
         # Centred: the trunk at the graft is near the middle third of the image width.
         gx = main.project(main.to_cam(tree.trunk.point(tree.graft_height_mm)))[0]
         assert main.width_px / 3 < gx < 2 * main.width_px / 3
+
+
+def test_recorded_misalignment_is_the_rendered_one() -> None:
+    """Undoing truth's rotation_main_from_uw (as capture.json records it) re-aligns a misaligned pair."""
+    prof = load_profile("realme-gt-neo2")
+    knobs = Knobs.ideal()
+    scene = pair_scene(prof, [3, 1], knobs, distance_mm=1800.0)
+    scene.rig = replace(scene.rig, pitch_deg=0.0, roll_deg=0.0, misalign_deg=(0.35, -0.25, 0.3))
+    pair = render_pair(prof, scene, 0.25)
+    m, u = pair.main_cam, pair.uw_cam
+    focal = working_focal_px(m.intrinsics, u.intrinsics)
+    rot = np.array(pair.truth["camera"]["rotation_main_from_uw"])
+    fm = pair.frame_main
+    hedge = ((fm.ids == 0) & (np.abs(fm.depth - scene.hedge_z_mm) < 1.0)).astype(np.uint8)
+    ys, xs = np.nonzero(cv2.erode(hedge, np.ones((81, 81), np.uint8)))
+    assert len(xs)
+    k = int(np.argmin((xs - m.cx_px) ** 2 + (ys - m.cy_px) ** 2))
+    expected = focal * prof.baseline_length_mm / scene.hedge_z_mm
+    shifts = []
+    for rotation in (rot, None):
+        vp = virtual_focal_fast(pair.main_rgb, m.intrinsics, pair.uw_rgb, u.intrinsics, prof.baseline_mm, focal,
+                                rotation=rotation)
+        gm = cv2.cvtColor(vp.main, cv2.COLOR_RGB2GRAY).astype(np.float32)
+        gu = cv2.cvtColor(vp.ultrawide, cv2.COLOR_RGB2GRAY).astype(np.float32)
+        s = vp.camera.main_scale
+        shifts.append(-_match_shift(gm, gu, (xs[k] + 0.5) * s - 0.5, (ys[k] + 0.5) * s - 0.5, half=12, search=9))
+    assert shifts[0] == pytest.approx(expected, abs=0.3)
+    # Without the rotation the 0.35 degree pitch of the module shows as ~4.5 px of false disparity.
+    assert abs(shifts[1] - expected) > 2.0
