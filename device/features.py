@@ -3,7 +3,7 @@
 Both photos are expected at (roughly) one pixel focal, so scale invariance is not what makes the matches
 work; distinctive local texture is. SIFT (in OpenCV's main module since 4.4) localises keypoints to a
 fraction of a pixel, which is what a rotation estimate good to a few hundredths of a degree needs; AKAZE
-and ORB are fallbacks for builds without it.
+(where the build has it: OpenCV 5 moved it to contrib) and ORB are fallbacks, coarser by far.
 
 Two filters keep the matches honest before any geometry: Lowe's ratio test (the best descriptor match
 must be clearly better than the second best, which removes repeated texture such as leaves, bricks or a
@@ -48,14 +48,14 @@ def to_gray(img: np.ndarray) -> np.ndarray:
 
 def make_detector(name: str = "sift", max_features: int = 4000):
     """An OpenCV feature detector/descriptor and the norm its descriptors are compared with."""
+    if name not in DETECTORS:
+        raise ValueError(f"unknown detector '{name}' (known: {', '.join(DETECTORS)})")
     if name == "sift" and hasattr(cv2, "SIFT_create"):
         return cv2.SIFT_create(nfeatures=max_features), cv2.NORM_L2, "sift"
-    if name in ("sift", "akaze"):
+    if name in ("sift", "akaze") and hasattr(cv2, "AKAZE_create"):  # OpenCV 5 moved AKAZE to contrib
         # AKAZE has no feature cap; its threshold is lowered a little so plain scenes still give points.
         return cv2.AKAZE_create(threshold=5e-4), cv2.NORM_HAMMING, "akaze"
-    if name == "orb":
-        return cv2.ORB_create(nfeatures=max_features, fastThreshold=10), cv2.NORM_HAMMING, "orb"
-    raise ValueError(f"unknown detector '{name}' (known: {', '.join(DETECTORS)})")
+    return cv2.ORB_create(nfeatures=max_features, fastThreshold=10), cv2.NORM_HAMMING, "orb"
 
 
 def detect(gray: np.ndarray, detector: str = "sift", max_features: int = 4000,

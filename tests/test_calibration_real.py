@@ -107,3 +107,17 @@ def test_chessboard_rig_rotation_from_features(chessboard_rig):
             per_pair.append(cal.rotation_angle_deg(est.R_main_from_uw.T @ r_chess))
     assert len(per_pair) >= 11
     assert max(per_pair) < 0.2, per_pair
+
+
+def test_orb_fallback_also_finds_the_identity():
+    """Builds without SIFT fall back to ORB (OpenCV 5 has no AKAZE in its main module): coarser, still right."""
+    folder = STEREO / "middlebury" / "Motorcycle"
+    calib = read_calib(folder / "calib.txt")
+    im0, im1 = cv2.imread(str(folder / "im0.png")), cv2.imread(str(folder / "im1.png"))
+    h, w = im0.shape[:2]
+    k0, k1 = calib["cam0"], calib["cam1"]
+    est = cal.estimate_rotation(im0, Intrinsics(k0[0, 0], k0[0, 2], k0[1, 2], w, h), im1,
+                                Intrinsics(k1[0, 0], k1[0, 2], k1[1, 2], w, h), (calib["baseline"], 0.0, 0.0),
+                                opts=cal.EstimateOptions(detector="orb"))
+    assert est.ok and est.detector == "orb"
+    assert abs(est.angles_deg[0]) < 0.05 and abs(est.angles_deg[2]) < 0.05, est.summary()
