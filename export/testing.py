@@ -41,12 +41,13 @@ def calibration_batch(imgsz: int = 320, n: int = 8, images: list[Path] | None = 
 
 
 @torch.no_grad()
-def lively_model(seed: int = 0, imgsz: int = 320, fire_fraction: float = 0.002, names: list[str] | None = None):
+def lively_model(seed: int = 0, imgsz: int = 320, fire_fraction: float = 0.002, names: list[str] | None = None,
+                 variant: str | None = None):
     """A train.model.Model (fp32, eval) with calibrated statistics; see the module docstring."""
     from applepheno.train.model import Model
 
     torch.manual_seed(seed)
-    model = Model(names=names or CLASS_NAMES, verbose=False)
+    model = Model(names=names or CLASS_NAMES, variant=variant, verbose=False)
     x = calibration_batch(imgsz)
     for m in model.modules():
         if isinstance(m, torch.nn.BatchNorm2d):
