@@ -127,5 +127,5 @@ def register(parser: argparse.ArgumentParser) -> None:
     v.add_argument("--out", default="docs/img/sim_preview.png")
     v.add_argument("--scenes", type=int, default=4)
     v.add_argument("--seed", type=int, default=7)
-    v.add_argument("--width", type=int, default=420, help="width of each scene tile, px")
+    v.add_argument("--width", type=int, default=360, help="width of each scene tile, px")
     v.set_defaults(func=cmd_preview)

@@ -38,7 +38,7 @@ def truth_lines(truth: dict) -> list[str]:
     ]
 
 
-def contact_sheet(n: int = 4, seed: int = 7, width_px: int = 420) -> np.ndarray:
+def contact_sheet(n: int = 4, seed: int = 7, width_px: int = 360) -> np.ndarray:
     """n scenes (main camera, labels drawn) with the ultra-wide photo and the truth under each."""
     tiles = []
     phones = list_profiles()
@@ -53,9 +53,9 @@ def contact_sheet(n: int = 4, seed: int = 7, width_px: int = 420) -> np.ndarray:
         labels = [{**lb, "box_px": [v * f for v in lb["box_px"]]} for lb in pair.truth["labels"]]
         main = draw_labels(main, labels)
         uw = pair.uw_rgb
-        text = np.full((130, width_px, 3), 255, np.uint8)
+        text = np.full((118, width_px, 3), 255, np.uint8)
         for k, line in enumerate(truth_lines(pair.truth)):
-            cv2.putText(text, line, (6, 18 + 20 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+            cv2.putText(text, line, (5, 16 + 18 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
         tiles.append(np.concatenate([main, np.full((4, width_px, 3), 255, np.uint8), uw, text], axis=0))
     h = max(t.shape[0] for t in tiles)
     tiles = [np.concatenate([t, np.full((h - t.shape[0], width_px, 3), 255, np.uint8)]) for t in tiles]
@@ -66,8 +66,8 @@ def contact_sheet(n: int = 4, seed: int = 7, width_px: int = 420) -> np.ndarray:
     return np.concatenate(row, axis=1)
 
 
-def write_preview(out: Path, n: int = 4, seed: int = 7, width_px: int = 420) -> Path:
+def write_preview(out: Path, n: int = 4, seed: int = 7, width_px: int = 360) -> Path:
     sheet = contact_sheet(n, seed, width_px)
     out.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
     return out

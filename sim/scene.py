@@ -425,39 +425,41 @@ def make_light(rng: np.random.Generator) -> Light:
 
 
 def fit_distance_and_tilt(tree_height_mm: float, camera_height_mm: float, distance_mm: float,
-                          vfov_half_deg: float, max_distance_mm: float = 4000.0,
-                          pitch_jitter_deg: float = 0.0) -> tuple[float, float]:
-    """Distance and upward tilt that keep root and top of the tree in the main view, tilting as little as possible.
+                          vfov_half_deg: float, max_distance_mm: float = 5000.0) -> tuple[float, float, float]:
+    """Distance, upward tilt and the tilt slack (deg) that keep root and top of the tree in the main view.
 
-    The phone looks horizontally when the tree fits that way; otherwise it tilts up just enough, and
-    if root and top do not fit in the field at all it moves back (up to max_distance_mm). Margins: leaves
-    above the top, the crown reaching ~0.4 m towards the camera, and the random pitch jitter on top.
+    The phone looks horizontally when the tree fits that way; otherwise it tilts up just enough, and if
+    root and top do not fit in the field at all it moves back (up to max_distance_mm). Margins cover
+    leaves above the top and the crown reaching towards the camera; the slack is how much more the phone
+    may tilt either way with the tree still in view.
     """
-    half = math.radians(0.92 * vfov_half_deg - pitch_jitter_deg)
-    top = tree_height_mm + 250.0 - camera_height_mm
-    bottom = camera_height_mm + 150.0
+    half = math.radians(0.94 * vfov_half_deg)
+    top = tree_height_mm + 200.0 - camera_height_mm
+    bottom = camera_height_mm + 120.0
 
     def extent(d: float) -> tuple[float, float]:
-        return math.atan2(top, d - 400.0), math.atan2(bottom, d - 150.0)
+        return math.atan2(top, d - 300.0), math.atan2(bottom, d - 150.0)
 
     d = distance_mm
     while sum(extent(d)) > 2 * half and d < max_distance_mm:
         d = min(max_distance_mm, d + 50.0)
     up, down = extent(d)
     tilt = max(0.0, up - half) - max(0.0, down - half)
-    return d, math.degrees(tilt)
+    slack = max(0.0, half - max(up - tilt, down + tilt))
+    return d, math.degrees(tilt), math.degrees(slack)
 
 
 def make_rig(rng: np.random.Generator, knobs: Knobs, tree_height_mm: float, distance_mm: float | None,
              vfov_half_deg: float) -> Rig:
     cam_h = float(rng.uniform(1000.0, 1500.0))
     dist = float(distance_mm if distance_mm is not None else rng.uniform(*knobs.distance_range_mm))
-    aim = 0.0
+    aim, slack = 0.0, knobs.pitch_max_deg
     if knobs.aim_to_fit:
         # A tall tree seen by a narrow camera may need the photographer to step back beyond 4 m.
-        dist, aim = fit_distance_and_tilt(tree_height_mm, cam_h, dist, vfov_half_deg,
-                                          max(5000.0, knobs.distance_range_mm[1]), knobs.pitch_max_deg + 0.5)
-    pitch = aim + float(rng.uniform(-knobs.pitch_max_deg, knobs.pitch_max_deg))
+        dist, aim, slack = fit_distance_and_tilt(tree_height_mm, cam_h, dist, vfov_half_deg,
+                                                 max(5000.0, knobs.distance_range_mm[1]))
+    # The tripod's pitch error, as large as the knob allows without losing the root or the top.
+    pitch = aim + float(rng.uniform(-1.0, 1.0)) * min(knobs.pitch_max_deg, slack)
     roll = float(rng.uniform(-knobs.roll_max_deg, knobs.roll_max_deg))
     mis = tuple(float(v) for v in rng.uniform(-knobs.misalign_max_deg, knobs.misalign_max_deg, 3))
     gain = float(rng.uniform(*knobs.uw_exposure_range))
