@@ -352,6 +352,12 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
             ox, oy = oy, ox
         pad = (2.0 + 3.0 * smooth) / s  # the parabola's neighbours and the blur's reach
         x0, y0, x1, y1 = _strip_bounds(tx0, ty0, tw, th, a_lo, a_hi, e_lo, e_hi, pad, size_t)
+        # At a reduction by a whole k, start the strip on the template's sampling grid, so the map's
+        # whole-pixel displacements are those the template's own samples can line up with.
+        k = round(1.0 / s)
+        if k > 1 and abs(1.0 / s - k) < 1e-9 and ox == int(ox) and oy == int(oy):
+            x0 = int(ox) + k * math.ceil((x0 - ox) / k) if x0 > 0 else x0
+            y0 = int(oy) + k * math.ceil((y0 - oy) / k) if y0 > 0 else y0
         if x1 <= x0 or y1 <= y0:
             return tmpl, None
         strip = _crop(target_img, *fr.rect(x0, y0, x1, y1), s)
