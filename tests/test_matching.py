@@ -88,6 +88,32 @@ def test_large_box_coarse_to_fine_stays_subpixel():
             assert abs(r.disparity_px - truth) < 0.15, (box, r)
 
 
+def test_downscaled_refinement_on_oriented_texture():
+    """Diagonal structure (branches, slats) under a box big enough to be refined at half scale.
+
+    The NCC peak is then a diagonal ridge, and a strip sampled off the template's grid put the refined
+    peak up to 0.4 px off along it; both sampled on one grid, the error stays at a few hundredths.
+    """
+    up, h, w = 4, 420, 360
+    rng = np.random.default_rng(0)
+    big_h, big_w = (h + 80) * up, w * up
+    yy, xx = np.mgrid[0:big_h, 0:big_w].astype(np.float32) / up
+    noise = cv2.resize(rng.random((big_h // 24, big_w // 24)).astype(np.float32), (big_w, big_h),
+                       interpolation=cv2.INTER_CUBIC)
+    hi = cv2.GaussianBlur(0.3 * np.sin(2 * np.pi * (xx + yy) / 9.0) + noise, (0, 0), 0.8 * up)
+
+    def view(shift: int) -> np.ndarray:
+        v = cv2.resize(hi[40 * up + shift: 40 * up + shift + h * up], None, fx=1 / up, fy=1 / up,
+                       interpolation=cv2.INTER_AREA)
+        return np.clip((v - hi.mean()) / hi.std() * 40 + 128, 0, 255).astype(np.uint8)
+
+    main = view(0)
+    for n in range(up):
+        r = match_box(main, view(22 * up + n), (80, 150, 280, 350), (0.0, 1.0), 2, 40)
+        assert r.scale == 0.5 and r.ok
+        assert abs(r.disparity_px - (22 + n / up)) < 0.1, (n, r)
+
+
 def test_iterative_peak_removes_parabola_bias():
     """The plain three-point parabola locks toward integers; the refined peak does not (see module doc)."""
     worst = {}
