@@ -356,8 +356,8 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
         # whole-pixel displacements are those the template's own samples can line up with.
         k = round(1.0 / s)
         if k > 1 and abs(1.0 / s - k) < 1e-9 and ox == int(ox) and oy == int(oy):
-            x0 = int(ox) + k * math.ceil((x0 - ox) / k) if x0 > 0 else x0
-            y0 = int(oy) + k * math.ceil((y0 - oy) / k) if y0 > 0 else y0
+            x0 = int(ox) + k * math.ceil((x0 - ox) / k)  # >= x0, so still inside the image
+            y0 = int(oy) + k * math.ceil((y0 - oy) / k)
         if x1 <= x0 or y1 <= y0:
             return tmpl, None
         strip = _crop(target_img, *fr.rect(x0, y0, x1, y1), s)
