@@ -477,7 +477,7 @@ def fruit_silhouette_px(fruit: Fruit, cam: ViewCamera) -> int:
     return int(np.count_nonzero(disc > 0))
 
 
-SMALL_FRUIT_PX = 10.0  # fruit smaller than this in the image get exact silhouettes but simple shading
+SMALL_FRUIT_PX = 14.0  # fruit smaller than this in the image get exact silhouettes but simple shading
 TINY_FRUIT_PX = 5.0  # and below this, a filled ellipse of the projected size (a few pixels: no shape to get wrong)
 
 
@@ -743,13 +743,15 @@ def render(scene: Scene, cam: ViewCamera, chunk_mm: float = 250.0) -> Frame:
             continue
         if kind == "leaf":
             pts, col, vein, oid = payload
+            # One call per leaf: cv2.fillPoly on many polygons fills even-odd, leaving holes where leaves overlap.
             cv2.fillConvexPoly(rgb, pts, col, cv2.LINE_8, SUBPIX)
             cv2.fillConvexPoly(ids, pts, oid, cv2.LINE_8, SUBPIX)
             if vein is not None:
                 a, b, th = vein
                 cv2.line(rgb, tuple(int(v) for v in a), tuple(int(v) for v in b),
                          tuple(min(255.0, v * 1.25 + 8) for v in col), th, cv2.LINE_8, SUBPIX)
-        elif kind == "fruit":
+            continue
+        if kind == "fruit":
             draw_fruit(scene, cam, frame, payload, light)
         elif kind == "tube":
             tube, s_lo, s_hi = payload
