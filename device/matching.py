@@ -214,7 +214,9 @@ def _template(img: np.ndarray, rect: tuple[int, int, int, int], s: float,
     H, W = img.shape[:2]
     m = math.ceil((3.0 * blur_px + 1.0) / s)
     ex0, ey0, ex1, ey1 = max(0, x0 - m), max(0, y0 - m), min(W, x1 + m), min(H, y1 + m)
-    a = cv2.GaussianBlur(_crop(img, ex0, ey0, ex1, ey1, s), (0, 0), blur_px)
+    a = _crop(img, ex0, ey0, ex1, ey1, s)
+    if a.size:
+        a = cv2.GaussianBlur(a, (0, 0), blur_px)
     u0, v0 = round((x0 - ex0) * s), round((y0 - ey0) * s)
     n, k = max(1, round((x1 - x0) * s)), max(1, round((y1 - y0) * s))
     return a[v0:v0 + k, u0:u0 + n], ex0 + u0 / s, ey0 + v0 / s
@@ -361,6 +363,8 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
         if x1 <= x0 or y1 <= y0:
             return tmpl, None
         strip = _crop(target_img, *fr.rect(x0, y0, x1, y1), s)
+        if strip.size == 0:
+            return tmpl, None
         if smooth > 0:
             strip = cv2.GaussianBlur(strip, (0, 0), smooth)
         ncc = _ncc_map(strip, tmpl)
@@ -428,6 +432,8 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
         ncc, a_f, e_f, s, strip = lv
         fine = np.where(valid(a_f, e_f, margin + 0.5 / s_f, 0.5 / s_f), ncc, -2.0)
         i0, j0 = np.unravel_index(int(np.argmax(fine)), fine.shape)
+        if fine[i0, j0] <= -2.0:  # the refinement window fell outside the band or the image
+            return fail("out of range", d0, best_c, second, cross=c0, s=s_c)
     # The plateau is judged where the detail is: at the refinement level.
     cols_f, profile_f = by_disparity(fine)
     plateau_px = (_plateau(profile_f, int(np.flatnonzero(cols_f == j0)[0]), opt.flat_drop) - 1) / s
