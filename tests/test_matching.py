@@ -6,7 +6,14 @@ import cv2
 import numpy as np
 import pytest
 
-from applepheno.device.matching import CLASS_OPTIONS, MatchOptions, disparity_range_px, match_box, match_boxes
+from applepheno.device.matching import (
+    CLASS_OPTIONS,
+    REASONS,
+    MatchOptions,
+    disparity_range_px,
+    match_box,
+    match_boxes,
+)
 
 PAD = 80  # px of texture kept beyond the image so a shift never runs out
 UP = 8  # textures are rendered UP x finer and area-averaged, so a shift of n fine px is exactly n / UP px
@@ -174,6 +181,30 @@ def test_awkward_inputs_do_not_crash():
         for direction in [(1.0, 0.0), (0.0, -1.0)]:
             r = match_box(a, b, box, direction, 5, 40, scale=0.3, target_upsample=3.9)
             assert r.ok == (r.reason is None)
+
+
+def test_random_arguments_never_raise():
+    """Seeded fuzz over boxes, ranges, directions, scales and image kinds: a result, never an exception."""
+    rng = np.random.default_rng(5)
+    imgs = [rng.integers(0, 255, (120, 160, 3), dtype=np.uint8), np.zeros((50, 70), np.uint8),
+            rng.integers(0, 65535, (90, 90), dtype=np.uint16), rng.integers(0, 255, (200, 150, 4), dtype=np.uint8),
+            rng.integers(0, 255, (3, 400), dtype=np.uint8), rng.integers(0, 255, (1, 1), dtype=np.uint8)]
+    for _ in range(600):
+        a, b = imgs[rng.integers(len(imgs))], imgs[rng.integers(len(imgs))]
+        x1, y1 = rng.uniform(-50, 200, 2)
+        w, h = rng.uniform(-5, 200, 2)
+        d0 = rng.uniform(-10, 30)
+        direction = [(0, 1), (1, 0), (0, -1), (-1, 0), (0.3, 0.95), tuple(rng.normal(size=2))][rng.integers(6)]
+        kw = {"scale": float(rng.choice([1.0, 0.5, 1 / 3])), "band_px": float(rng.uniform(0, 5))}
+        if rng.random() < 0.3:
+            kw["center_frac"] = (float(rng.uniform(0, 1)), float(rng.uniform(0, 1)))
+        if rng.random() < 0.3:
+            kw["target_upsample"] = float(rng.uniform(1, 5))
+        if rng.random() < 0.2:
+            kw["smooth_sigma_px"] = 1.0
+        r = match_box(a, b, (x1, y1, x1 + w, y1 + h), direction, d0, d0 + rng.uniform(0, 60), **kw)
+        assert r.ok == (r.reason is None) and (r.reason is None or r.reason in REASONS)
+        assert not r.ok or np.isfinite(r.disparity_px)
 
 
 def test_disparity_beyond_range_is_out_of_range():
