@@ -481,13 +481,13 @@ SMALL_FRUIT_PX = 14.0  # fruit smaller than this in the image get exact silhouet
 TINY_FRUIT_PX = 5.0  # and below this, a filled ellipse of the projected size (a few pixels: no shape to get wrong)
 
 
-def _draw_tiny_fruit(frame: Frame, fruit: Fruit, light: CamLight, sbox, z: float) -> None:
+def _draw_tiny_fruit(frame: Frame, fruit: Fruit, light: CamLight, sbox, z: float, lit: float) -> None:
     cx, cy = 0.5 * (sbox[0] + sbox[2]), 0.5 * (sbox[1] + sbox[3])
     ax, ay = 0.5 * (sbox[2] - sbox[0]), 0.5 * (sbox[3] - sbox[1]) * fruit.r_polar_mm / fruit.r_equator_mm
     k = 1 << SUBPIX
     center = (int(round(cx * k)), int(round(cy * k)))
     axes = (max(1, int(round(ax * k))), max(1, int(round(ay * k))))
-    shade = light.ambient * 0.9 + light.sun_strength * 0.35
+    shade = (light.ambient * 0.9 + light.sun_strength * 0.35) * lit
     blush = min(1.0, max(0.0, fruit.blush_amount * 1.7 - 0.45))
     base = fruit.base_color + (fruit.blush_color - fruit.base_color) * blush
     col = [float(min(255.0, v)) for v in base * light.tint * shade * 255.0]
@@ -498,7 +498,7 @@ def _draw_tiny_fruit(frame: Frame, fruit: Fruit, light: CamLight, sbox, z: float
 
 
 def _fill_small_fruit(frame: Frame, fruit: Fruit, light: CamLight, box, hit: np.ndarray, z: float,
-                      cam: ViewCamera) -> None:
+                      lit: float) -> None:
     """A few pixels wide: texture would not show; shade lit side to dark side with one gradient."""
     x0, y0, x1, y1 = box
     dpatch = frame.depth[y0:y1, x0:x1]
@@ -511,13 +511,19 @@ def _fill_small_fruit(frame: Frame, fruit: Fruit, light: CamLight, box, hit: np.
     gy = (np.arange(h, dtype=np.float32) - (h - 1) / 2) / max(h / 2, 1)
     nx, ny = gx[None, :], gy[:, None]
     nz = -np.sqrt(np.clip(1.0 - nx * nx - ny * ny, 0.05, 1.0))
-    shade = lambert(nx, ny, nz, light)
+    shade = lambert(nx, ny, nz, light) * lit
     blush = min(1.0, max(0.0, fruit.blush_amount * 1.7 - 0.45))
     base = fruit.base_color + (fruit.blush_color - fruit.base_color) * blush
     col = np.clip(shade[..., None] * (base * light.tint * 255.0)[None, None, :], 0, 255).astype(np.uint8)
     frame.rgb[y0:y1, x0:x1][m] = col[m]
     frame.ids[y0:y1, x0:x1][m] = fruit.obj_id
     dpatch[m] = z
+
+
+def _fruit_crown_light(scene: Scene, fruit: Fruit) -> float:
+    if fruit.tree < 0:
+        return 1.0
+    return float(crown_light(fruit.center, scene.trees[fruit.tree], scene.light.sun_dir, scene.light.sunny)[0])
 
 
 def draw_fruit(scene: Scene, cam: ViewCamera, frame: Frame, fruit: Fruit, light: CamLight) -> None:
@@ -532,7 +538,7 @@ def draw_fruit(scene: Scene, cam: ViewCamera, frame: Frame, fruit: Fruit, light:
         return
     inside = (sbox[0] >= 0 and sbox[1] >= 0 and sbox[2] < cam.width_px - 1 and sbox[3] < cam.height_px - 1)
     if sbox[2] - sbox[0] < TINY_FRUIT_PX:
-        _draw_tiny_fruit(frame, fruit, light, sbox, float(c[2]))
+        _draw_tiny_fruit(frame, fruit, light, sbox, float(c[2]), _fruit_crown_light(scene, fruit))
         return
     x0, y0, x1, y1 = box
     xs, ys = _ray_grid(cam, x0, x1, y0, y1, np.float32)
@@ -543,7 +549,7 @@ def draw_fruit(scene: Scene, cam: ViewCamera, frame: Frame, fruit: Fruit, light:
     if not n_hit:
         return
     if sbox[2] - sbox[0] < SMALL_FRUIT_PX:
-        _fill_small_fruit(frame, fruit, light, box, hit, float(c[2]), cam)
+        _fill_small_fruit(frame, fruit, light, box, hit, float(c[2]), _fruit_crown_light(scene, fruit))
         return
     iy, ix = np.nonzero(hit)
     dd_h = dd[iy, ix].astype(np.float64)
@@ -577,7 +583,7 @@ def draw_fruit(scene: Scene, cam: ViewCamera, frame: Frame, fruit: Fruit, light:
     radial = np.stack([qx, qy, qz], axis=-1) / np.sqrt(qx * qx + qy * qy + qz * qz + 1e-9)[:, None]
     side = radial @ bd
     w_blush = np.clip((fruit.blush_amount * 1.7 - 0.7) + 0.6 * side + 0.25 * streak + 0.15 * blotch, 0.0, 1.0)
-    shade = lambert(nx, ny, nz, light)
+    shade = lambert(nx, ny, nz, light) * _fruit_crown_light(scene, fruit)
     cavity = 1.0 - 0.45 * np.clip((np.abs(lat) - 0.82) / 0.18, 0.0, 1.0)
     # Specular highlight: the apple's waxy skin, towards the sun (sharp) or the sky (broad, overcast).
     vx, vy, vz = -xs[0, ix] * t, -ys[iy, 0] * t, -t
@@ -623,7 +629,23 @@ def _leaf_polygons(leaves: Leaves, cam: ViewCamera):
     return px, c[:, 2], n, c, ok
 
 
-def leaf_draw_items(leaves: Leaves, cam: ViewCamera, light: CamLight):
+def crown_light(points_mm: np.ndarray, tree, sun_dir: np.ndarray, sunny: bool) -> np.ndarray:
+    """Light reaching points of a crown: the inside is shaded by the leaves around it, and in sun the side
+    facing away from the sun is in the crown's own shadow. A cheap stand-in for ray-traced shadows."""
+    rel = np.atleast_2d(points_mm) - tree.trunk.p0
+    along = rel @ tree.trunk.axis
+    radial = rel - along[:, None] * tree.trunk.axis
+    rho = np.sqrt(np.einsum("ij,ij->i", radial, radial))
+    light = 0.55 + 0.45 * np.clip(rho / 450.0, 0.0, 1.0)
+    if sunny:
+        sun_h = np.array([sun_dir[0], 0.0, sun_dir[2]])
+        sun_h /= max(float(np.linalg.norm(sun_h)), 1e-6)
+        side = (radial @ sun_h) / np.maximum(rho, 1.0)
+        light *= 0.78 + 0.22 * np.clip(side, -1.0, 1.0)
+    return light
+
+
+def leaf_draw_items(leaves: Leaves, cam: ViewCamera, light: CamLight, tree=None, scene: Scene | None = None):
     """Visible leaves of one tree: (z, polygon int32, colour tuple, tip line or None)."""
     px, z, n, c, ok = _leaf_polygons(leaves, cam)
     x_lo, x_hi = px[..., 0].min(axis=1), px[..., 0].max(axis=1)
@@ -641,6 +663,8 @@ def leaf_draw_items(leaves: Leaves, cam: ViewCamera, light: CamLight):
         # Sun through a leaf lights its shaded side a little (leaves are translucent).
         back = np.maximum(-(n @ light.sun), 0.0)
         shade = shade + 0.25 * light.sun_strength * back
+    if tree is not None and scene is not None:
+        shade = shade * crown_light(leaves.center[idx], tree, scene.light.sun_dir, scene.light.sunny)
     col = leaves.color[idx] * shade[:, None] * light.tint[None, :]
     col = np.where(facing[:, None], col, col * 1.12 + 0.03)
     col = np.clip(col * 255.0, 0, 255)
@@ -731,7 +755,7 @@ def render(scene: Scene, cam: ViewCamera, chunk_mm: float = 250.0) -> Frame:
             if c[2] - r > NEAR_MM and _in_view(cam, c, c, r):
                 ops.append((float(c[2]), len(ops), "fruit", f))
     for tree in scene.trees:
-        for z, pts, col, vein in leaf_draw_items(tree.leaves, cam, light):
+        for z, pts, col, vein in leaf_draw_items(tree.leaves, cam, light, tree, scene):
             ops.append((z, len(ops), "leaf", (pts, col, vein, tree.leaves.obj_id)))
     for z, pts, col, thick in _wire_items(scene, cam, light):
         ops.append((z, len(ops), "wire", (pts, col, thick)))
