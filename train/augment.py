@@ -156,7 +156,8 @@ def materialise_paper_dataset(src: str | Path, out: str | Path, seed: int = 0, v
         for a in paper_augmentations(img, labels, np.random.default_rng((seed, k))):
             dst = out / "images" / aug_split / f"{stem}_{a.op}{src_img.suffix.lower()}"
             dst.parent.mkdir(parents=True, exist_ok=True)
-            if not cv2.imwrite(str(dst), a.image, [cv2.IMWRITE_JPEG_QUALITY, 95]):
+            params = [cv2.IMWRITE_JPEG_QUALITY, 95] if dst.suffix in (".jpg", ".jpeg") else []
+            if not cv2.imwrite(str(dst), a.image, params):
                 raise UserError(f"{dst}: cannot write image")
             write_labels(label_path(dst), a.labels)
             manifest.append((dst.relative_to(out), aug_split, src_img, a.op, f"{a.param:.4f}"))

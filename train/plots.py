@@ -27,10 +27,10 @@ def plot_results(csv_path: str | Path, out_png: str | Path) -> Path:
     for split, style in (("train", "-"), ("val", "--")):
         parts = [f"{split}/{k}_loss" for k in ("box", "obj", "cls")]
         if all(p in r for p in parts):
-            for p in parts:
-                ax_loss.plot(ep, r[p], style, label=p)
+            for colour, p in zip(("C0", "C1", "C2"), parts):
+                ax_loss.plot(ep, r[p], style, color=colour, label=p)
             total = [sum(v) for v in zip(*(r[p] for p in parts))]
-            ax_loss.plot(ep, total, style, lw=2, label=f"{split}/total")
+            ax_loss.plot(ep, total, style, color="C3", lw=2, label=f"{split}/total")
     ax_loss.set(xlabel="epoch", ylabel="loss", title="(a) loss")
     ax_loss.legend(fontsize=8)
     for key, label in (("metrics/mAP_0.5", "mAP@0.5"), ("metrics/mAP_0.5:0.95", "mAP@0.5:0.95"),

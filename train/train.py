@@ -93,7 +93,10 @@ def load_hyp(path: str | Path, overrides: dict | None = None) -> dict:
     for k, v in (overrides or {}).items():
         if k not in hyp:
             raise UserError(f"{path}: unknown hyperparameter {k!r} (known: {', '.join(sorted(hyp))})")
-        hyp[k] = type(hyp[k])(v) if not isinstance(hyp[k], bool) else str(v).lower() in ("1", "true", "yes")
+        try:
+            hyp[k] = type(hyp[k])(v) if not isinstance(hyp[k], bool) else str(v).lower() in ("1", "true", "yes")
+        except ValueError:
+            raise UserError(f"--hyp-set {k}={v}: expected a {type(hyp[k]).__name__}") from None
     return hyp
 
 
@@ -212,7 +215,9 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
             torch.cuda.set_device(device)
         dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
     seed_everything(cfg.seed + max(rank, 0))
-    hyp = load_hyp(cfg.hyp, cfg.hyp_set)
+    # a resumed run keeps the hyperparameters it started with, even if the hyp file changed since
+    resolved = (ckpt.get("train_args") or {}).get("hyp_resolved") if ckpt else None
+    hyp = dict(resolved) if resolved else load_hyp(cfg.hyp, cfg.hyp_set)
     batch = int(cfg.batch or hyp.get("batch", 4))
     data = load_data_config(cfg.data)
     wdir = save_dir / "weights"
