@@ -234,9 +234,10 @@ def stem_probes(objects: list[ObjectDepth], cam: Intrinsics,
     if graft is not None:
         gx, gy = graft.center
         h = graft.height
-        for f in (-0.3, -0.15, 0.0, 0.15, 0.3):
-            graft_probes.append(StemProbe(gx, gy + f * h, graft.width / max(math.cos(a), 0.5),
-                                          max(3.0, 0.15 * h), lean, sign))
+        # A scan down the union: its widest row is the graft itself, wherever the box was drawn.
+        for f in np.linspace(-0.4, 0.4, 9):
+            graft_probes.append(StemProbe(gx - sign * f * h * math.tan(a), gy + f * h,
+                                          graft.width / max(math.cos(a), 0.5), max(3.0, 0.08 * h), lean, sign))
     return trunk_probe, graft_probes
 
 

@@ -7,7 +7,7 @@ The runtime reads main.jpg, ultrawide.jpg and capture.json; it never opens truth
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import cv2
@@ -141,15 +141,34 @@ def _probe_width(gray, probe: StemProbe, cam) -> float | None:
 
 
 def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts: MeasureOptions) -> StemEdges:
+    """Stem widths from silhouette edges: the graft union as the widest row of a scan down its box, the
+    trunk `trunk_height_mm` above that row (the paper measures 10 cm above the graft)."""
     trunk_probe, graft_probes = stem_probes(objects, main_cam, opts)
     if not opts.edges or (trunk_probe is None and not graft_probes):
         return StemEdges(None, trunk_probe, None, None)
     gray = cv2.cvtColor(vp.main, cv2.COLOR_BGR2GRAY) if vp.main.ndim == 3 else vp.main
+    widths = np.array([np.nan if w is None else w for w in (_probe_width(gray, p, vp.camera) for p in graft_probes)])
+    graft_w, graft_probe = None, None
+    if len(widths):
+        # Median of three neighbours, so one stray edge pair (a weed, the rootstock's clutter) makes no
+        # peak; and the peak is sought in the middle half of the box, which was drawn around the union.
+        smooth = np.full(len(widths), np.nan)
+        for i in range(len(widths)):
+            win = widths[max(0, i - 1):i + 2]
+            if np.isfinite(win).sum() >= 2:
+                smooth[i] = np.nanmedian(win)
+        idx = np.arange(len(widths))
+        middle = np.abs(idx - (len(widths) - 1) / 2) <= (len(widths) - 1) / 4
+        cand = np.where(middle & np.isfinite(smooth), smooth, -np.inf)
+        if np.isfinite(cand).any():
+            k = int(np.argmax(cand))
+            graft_w, graft_probe = float(smooth[k]), graft_probes[k]
+            if trunk_probe is not None:
+                centre = graft_probes[len(graft_probes) // 2]
+                trunk_probe = replace(trunk_probe, x_px=trunk_probe.x_px + graft_probe.x_px - centre.x_px,
+                                      y_px=trunk_probe.y_px + graft_probe.y_px - centre.y_px)
     trunk_w = _probe_width(gray, trunk_probe, vp.camera) if trunk_probe else None
-    graft_ws = [w for w in (_probe_width(gray, p, vp.camera) for p in graft_probes) if w is not None]
-    # The union's diameter is its widest section; the middle of three readings tames a noisy one.
-    graft_w = float(sorted(graft_ws)[-2]) if len(graft_ws) >= 3 else (max(graft_ws) if graft_ws else None)
-    return StemEdges(trunk_w, trunk_probe, graft_w, graft_probes[len(graft_probes) // 2] if graft_probes else None)
+    return StemEdges(trunk_w, trunk_probe, graft_w, graft_probe)
 
 
 def decode_pair(pair: RecordedPair, opts: PipelineOptions):
