@@ -83,7 +83,7 @@ class MatchOptions:
     ambiguity_margin: float = 0.05  # a separate peak within this of the best: "ambiguous" ...
     ambiguity_ratio: float = 1.5  # ... or one whose NCC deficit 1 - s is below this times the best's
     min_prominence: float = 0.03  # a bump must stand this far above the valley to count as a separate peak
-    min_sharpness: float = 0.002  # NCC drop at +-1 working px below this: "flat"
+    min_sharpness: float = 0.002  # NCC drop at +-1 working px below this (/ (target_upsample / 2)^2): "flat"
     min_template_px: int = 4  # shorter template side at the working scale
     min_template_std: float = 2.0  # template intensity std (image units, 0-255 for 8-bit): "textureless"
     # Use only the central fraction of the box's width and height (one number, or (width, height) in
@@ -449,8 +449,9 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
     d, c = fr.d_c(float(a_f[0]) + (j0 + dj) / s, float(e_f[0]) + (i0 + di) / s)
     sharp_1 = 0.5 * sharp  # NCC drop one working px from the vertex, of the fitted parabola
 
-    # An upsampled (blurrier) target widens every peak; allow for it.
-    if sharp_1 < opt.min_sharpness or plateau_px > opt.max_plateau_px * max(1.0, opt.target_upsample / 2):
+    # An upsampled (blurrier) target widens every peak (curvature ~ 1 / width^2); allow for it.
+    widen = max(1.0, opt.target_upsample / 2)
+    if sharp_1 < opt.min_sharpness / widen**2 or plateau_px > opt.max_plateau_px * widen:
         return fail("flat", d, score, second, sharp_1, c, s)
     if score < opt.min_score:
         return fail("low score", d, score, second, sharp_1, c, s)

@@ -131,7 +131,7 @@ def test_clean_pairs_within_half_px(results):
 
 def test_degraded_ultrawide_like_target(results):
     s = results[("all", True)]
-    # Measured (seeds 100-103): accepted and < 0.5 px 0.63, any < 0.5 px 0.67, < 1 px 0.88, accepted 0.93,
+    # Measured (seeds 100-103): accepted and < 0.5 px 0.64, any < 0.5 px 0.67, < 1 px 0.88, accepted 0.95,
     # of the accepted 0.90 within 1 px. Sub-pixel accuracy is lost mostly to the 3-5x downscaling itself
     # (without noise and JPEG 0.75 within 0.5 px; downscaled 2-3x 0.85); JPEG q90 costs ~7 points more.
     assert s["ok_within_0.5"] >= 0.55, s
