@@ -215,10 +215,11 @@ class Correspondences:
         return len(self.m)
 
     def uw_rays(self, kappa: Sequence[float] | None = None) -> np.ndarray:
-        """v for a radial distortion kappa = (k1, k2) of the ultra-wide (Android model, distorted -> ideal)."""
+        """v for a distortion of the ultra-wide (Android model, distorted -> ideal): kappa = (k1, k2) radial,
+        or (k1, k2, p1, p2) with the tangential pair."""
         if kappa is None or self.q_distorted is None or not np.any(kappa):
             return self.v
-        q = android_undistort_points(self.q_distorted, (kappa[0], kappa[1], 0.0, 0.0, 0.0))
+        q = android_undistort_points(self.q_distorted, _android5(kappa))
         v = np.column_stack([q, np.ones(len(q))]) @ self.prior_R.T
         return v / v[:, 2:3]
 
@@ -482,10 +483,16 @@ def _fit_epipolar(corr: Correspondences, opts: EstimateOptions, fix_weak: bool, 
     return _Fit(rot, kappa, inl, res, jac, basis, n_ransac)
 
 
+def _android5(kappa: Sequence[float]) -> tuple[float, float, float, float, float]:
+    """(k1, k2) or (k1, k2, p1, p2) -> Android's [k1, k2, k3, p1, p2]."""
+    k = [float(v) for v in kappa]
+    return (k[0], k[1], 0.0, k[2], k[3]) if len(k) == 4 else (k[0], k[1], 0.0, 0.0, 0.0)
+
+
 def _distortion_fields(corr: Correspondences, kappa: np.ndarray) -> dict:
     if len(kappa) == 0:
         return {}
-    android = (float(kappa[0]), float(kappa[1]), 0.0, 0.0, 0.0)
+    android = _android5(kappa)
     return {"uw_distortion_android": android, "uw_distortion_opencv": opencv_from_android_distortion(android)[0]}
 
 
@@ -701,10 +708,13 @@ def calibrate(captures: Sequence[CalibrationCapture], phone: str = "", prior_R: 
     any_far = any(f[3] for f in fits)
     fit_offset = estimate_offset and any_far
     n_off = int(fit_offset)
+    # A far scene sees distortion in 2D, so the tangential pair is fitted too; near scenes alone cannot tell
+    # p1 (its across-epipolar term 2 p1 x y) from the weak angle, so they fit the radial terms only.
+    n_dist = 4 if any_far else 2
     ref_focal = float(fits[0][0].uw_intr.focal_px)
 
     def split(extra: np.ndarray) -> tuple[float, np.ndarray | None]:
-        return (float(extra[0]) if fit_offset else 0.0), (extra[n_off:n_off + 2] if fit_distortion else None)
+        return (float(extra[0]) if fit_offset else 0.0), (extra[n_off:n_off + n_dist] if fit_distortion else None)
 
     def per_capture(rot: np.ndarray, extra: np.ndarray, masks: list[np.ndarray] | None):
         """Residuals (px at the reference focal, so captures at different focals weigh alike) per capture."""
@@ -734,8 +744,10 @@ def calibrate(captures: Sequence[CalibrationCapture], phone: str = "", prior_R: 
     # Start from the best-constrained single capture (a far one when there is one).
     start = min(fits, key=lambda f: (not f[3], f[2].sigma_deg[AXES.index(weak)]))
     rot = start[2].R_main_from_uw @ prior.T
-    kappa0 = start[2].uw_distortion_android[:2] if fit_distortion and start[2].uw_distortion_android else (0, 0)
-    extra = np.array(([0.0] if fit_offset else []) + (list(kappa0) if fit_distortion else []), float)
+    kappa0 = list(start[2].uw_distortion_android[:2]) if fit_distortion and start[2].uw_distortion_android \
+        else [0.0, 0.0]
+    kappa0 += [0.0, 0.0] if n_dist == 4 else []
+    extra = np.array(([0.0] if fit_offset else []) + (kappa0 if fit_distortion else []), float)
     if any_far:
         # The epipolar fit of a far capture cannot see the weak angle; start it from the far points' median
         # shift along the baseline (the offset starts at zero).

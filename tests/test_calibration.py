@@ -92,13 +92,20 @@ def test_far_scene_calibration_pins_all_three_angles(texture):
     assert calib.captures[0]["far"] is True  # detected from the parallax, not told
     err = per_axis_error_deg(calib.rotation_main_from_uw, r_true)
     assert np.all(np.abs(err) < 0.01), err
-    # With the offset free as well, the weak angle and the offset trade off a little, but the shift they make
-    # together along the baseline (what depth sees) stays ~0.
+    # With the offset (and the distortion) free as well, the weak angle, the offset and the distortion trade
+    # off a little, but the disparity they leave a point at infinity (what depth sees) stays ~0 over the image.
     free = cal.calibrate([capture], phone="test")
-    assert free.offset_estimated
+    assert free.offset_estimated and free.uw_distortion_android is not None
     err_free = per_axis_error_deg(free.rotation_main_from_uw, r_true)
-    shift_px = math.radians(err_free[0]) * free.focal_px + free.disparity_offset_px
-    assert abs(shift_px) < 0.1 and np.all(np.abs(err_free[1:]) < 0.01)
+    assert np.all(np.abs(err_free[1:]) < 0.01), err_free
+    xs, ys = np.meshgrid(np.linspace(0.1, 0.9, 9) * main.width_px, np.linspace(0.1, 0.9, 9) * main.height_px)
+    m = np.stack([(xs.ravel() - main.cx_px) / main.focal_px, (ys.ravel() - main.cy_px) / main.focal_px,
+                  np.ones(xs.size)], 1)
+    q = m @ r_true  # the ultra-wide's view of each direction (R^T m), as the photo shows it: no distortion
+    q = android_undistort_points(q[:, :2] / q[:, 2:], free.uw_distortion_android)
+    v = np.column_stack([q, np.ones(len(q))]) @ free.rotation_main_from_uw.T
+    disparity_px = (m[:, 1] - v[:, 1] / v[:, 2]) * free.focal_px - free.disparity_offset_px
+    assert np.max(np.abs(disparity_px)) < 0.1, disparity_px
 
 
 def test_unknown_ultrawide_distortion_is_estimated_with_the_rotation(texture):
