@@ -2,8 +2,9 @@
 
     .venv/bin/python bench/sim_speed.py [--repeats N] [--pair-scale F]
 
-Times are medians over `repeats` different seeds, with OpenCV limited to one thread; texture tiles are
-made once per process before timing (they are cached, as in any long run).
+Times are medians over `repeats` different seeds (wall and CPU), with OpenCV limited to one thread; a pair
+includes rendering both cameras, the sensor effects, truth, and writing both JPEGs, capture.json and
+truth.json. Texture tiles are made once per process before timing (cached, as in any long run).
 """
 
 from __future__ import annotations
@@ -24,13 +25,15 @@ from applepheno.sim.pairs import pair_scene, render_pair, write_pair
 from applepheno.sim.scene import Knobs
 
 
-def _median_s(fn, repeats: int) -> tuple[float, list[float]]:
-    times = []
+def _median_s(fn, repeats: int) -> tuple[float, float, list[float]]:
+    """Median wall and CPU seconds (CPU time is what counts on a shared machine; both are reported)."""
+    wall, cpu = [], []
     for i in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn(i)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), times
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return statistics.median(wall), statistics.median(cpu), wall
 
 
 def measure_sim_speed(repeats: int = 3, pair_scale: float = 1.0, threads: int = 1) -> dict:
@@ -47,20 +50,20 @@ def measure_sim_speed(repeats: int = 3, pair_scale: float = 1.0, threads: int = 
             pair = render_pair(prof, scene, pair_scale)
             write_pair(pair, Path(tmp) / f"tree_{i:04d}")
 
-        pair_s, pair_all = _median_s(one_pair, repeats)
+        pair_s, pair_cpu, pair_all = _median_s(one_pair, repeats)
 
     def one_image(i: int) -> None:
         render_training_image([2000 + i, 1], 640)
 
     render_training_image([1999, 1], 640)  # warm-up
-    img_s, img_all = _median_s(one_image, max(repeats, 5))
+    img_s, img_cpu, img_all = _median_s(one_image, max(repeats, 5))
     return {
         "threads": threads,
         "texture_tiles_once_s": tiles_s,
         "pair_scale": pair_scale,
         "pair_main_px": [round(prof.main.width_px * pair_scale), round(prof.main.height_px * pair_scale)],
-        "pair_median_s": pair_s, "pair_all_s": pair_all,
-        "train_image_640_median_s": img_s, "train_image_all_s": img_all,
+        "pair_median_s": pair_s, "pair_cpu_median_s": pair_cpu, "pair_all_s": pair_all,
+        "train_image_640_median_s": img_s, "train_image_640_cpu_median_s": img_cpu, "train_image_all_s": img_all,
         "targets": {"pair_s": 20.0, "train_image_s": 0.2},
     }
 
