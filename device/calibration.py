@@ -18,8 +18,14 @@ its weak second-order term (a shift across the lines proportional to x*y / f^2) 
 
 Estimation: both photos are resampled into one feature camera (the main camera at a working pixel focal,
 the ultra-wide rotated by the prior and undistorted), SIFT matches with ratio + mutual tests, a RANSAC whose
-model is the rotation alone (three points, the baseline fixed), then Levenberg-Marquardt on the Sampson
-distances. Uncertainty: sigma^2 (J^T J)^-1 from the final Jacobian.
+model is the rotation alone (three points, the baseline fixed; a match counts only if its parallax puts it
+in front of both cameras), then Levenberg-Marquardt on the Sampson distances. Uncertainty: sigma^2 (J^T J)^-1
+from the final Jacobian (on simulator pairs it is right to within a factor of about 1.5).
+
+Lens distortion. When the ultra-wide's distortion is unknown (no capture.json) it is estimated with the
+rotation: per pair the radial k1, k2 (their across-epipolar pattern is odd in the across coordinate, unlike
+any rotation's); from a far scene also the tangential p1, p2 (per pair, 2 p1 x y across the lines is exactly
+the weak angle's pattern, so they are left alone there).
 
 Posture (section at the end): the gravity direction of capture.json gives the phone's pitch and roll and
 lets lengths be measured along gravity in 3D instead of in a sensor plane that is not parallel to the tree.
@@ -115,11 +121,6 @@ class RotationEstimate:
 
 
 # --- rotations ---------------------------------------------------------------------------------------
-
-def _skew(w: np.ndarray) -> np.ndarray:
-    x, y, z = w
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
 
 def _exp_batch(w: np.ndarray) -> np.ndarray:
     """Rodrigues for a batch of rotation vectors (H, 3) -> (H, 3, 3)."""
