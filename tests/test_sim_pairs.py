@@ -186,3 +186,20 @@ def test_dataset_is_yolo_and_inside_the_image(tmp_path: Path) -> None:
             assert 0 <= xc - bw / 2 + 1e-6 and xc + bw / 2 <= 1 + 1e-6
             assert 0 <= yc - bh / 2 + 1e-6 and yc + bh / 2 <= 1 + 1e-6
     assert {1, 2, 3} <= classes
+
+
+def test_ultrawide_is_darker_by_the_recorded_gain(pair_dir: Path) -> None:
+    truth = json.loads((pair_dir / "truth.json").read_text())
+    with Image.open(pair_dir / "main.jpg") as a, Image.open(pair_dir / "ultrawide.jpg") as b:
+        main = np.asarray(a.convert("RGB")).astype(np.float32)
+        uw = np.asarray(b.convert("RGB")).astype(np.float32)
+    # Compare the same field of view: the main photo's footprint in the middle of the ultra-wide.
+    cam = truth["camera"]
+    s = cam["ultrawide"]["focal_px"] / cam["main"]["focal_px"]
+    h, w = uw.shape[:2]
+    ch, cw = int(main.shape[0] * s / 2), int(main.shape[1] * s / 2)
+    centre = uw[h // 2 - ch:h // 2 + ch, w // 2 - cw:w // 2 + cw]
+    ratio = centre.mean() / main.mean()
+    gain = truth["knobs"]["drawn"]["uw_gain"]
+    assert gain < 0.9
+    assert ratio == pytest.approx(gain, rel=0.12)
