@@ -43,6 +43,9 @@ class MeasureOptions:
     stem_depth: bool = True  # trunk and graft at the median depth of all stem matches (not one box's own)
     trunk_height_mm: float = 100.0  # where the trunk diameter is read: this far above the graft (section 2.1)
     edges: bool = True  # read stem widths from the silhouette edges when the pipeline provides them
+    fruit_depth: str = "canopy"  # or "own" (the paper: each fruit its own match, else the nearest object's)
+    canopy_halfdepth_mm: float = 800.0  # fruit this far in front of / behind the stem are mismatches
+    fruit_neighbours: int = 4
 
 
 @dataclass
@@ -347,9 +350,41 @@ def measure_height(tree: ObjectDepth | None, depth_mm: float | None, depth_src: 
     return Value(h, flag, depth_mm, depth_src, {"posture": posture, "height_px": round(y2 - y1, 1)})
 
 
+def canopy_fruit_depths(objects: list[ObjectDepth], opts: MeasureOptions) -> dict[int, tuple[float, str]]:
+    """Fruit depths regularised by the canopy they hang in.
+
+    A fruit's own match is noisy (smooth skin, wind moving it between the two exposures). Fruit that sit
+    side by side in the image hang at similar depths in a tall-spindle canopy, so each fruit takes the
+    median of its own depth and its nearest neighbours'; matches far outside the canopy are dropped first.
+    """
+    fruits = [o for o in objects if o.cls_name == "fruit"]
+    ref, _ = stem_depth(objects)
+    own = [f for f in fruits if f.depth_mm is not None]
+    if ref is None and own:
+        ref = float(np.median([f.depth_mm for f in own]))
+    if ref is not None:
+        own = [f for f in own if abs(f.depth_mm - ref) <= opts.canopy_halfdepth_mm]
+    out: dict[int, tuple[float, str]] = {}
+    if not own:
+        return out
+    centres = np.array([f.center for f in own])
+    depths = np.array([f.depth_mm for f in own])
+    for f in fruits:
+        dist = np.hypot(*(centres - np.array(f.center)).T)
+        k = min(len(own), opts.fruit_neighbours + 1)
+        near = np.argsort(dist)[:k]
+        has_own = any(own[i].index == f.index for i in near)
+        out[f.index] = (float(np.median(depths[near])),
+                        ("own-match+" if has_own else "fallback:") + f"canopy-median-of-{k}")
+    return out
+
+
 def measure_fruit(fruit: ObjectDepth, objects: list[ObjectDepth], cam: Intrinsics,
-                  opts: MeasureOptions) -> FruitValue:
-    depth, src = _depth_for(fruit, objects, prefer=("fruit",))
+                  opts: MeasureOptions, canopy: dict[int, tuple[float, str]] | None = None) -> FruitValue:
+    if canopy is not None and fruit.index in canopy:
+        depth, src = canopy[fruit.index]
+    else:
+        depth, src = _depth_for(fruit, objects, prefer=("fruit",))
     if depth is None:
         missing = Value(None, MISSING, detail={"reason": "no depth"})
         return FruitValue(fruit.index, fruit.box, missing, missing)
@@ -404,5 +439,6 @@ def measure_tree(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptio
         low = max(trunks + grafts, key=lambda o: o.box[3])
         anchor = low.center
     height = measure_height(tree, depth, src, cam, down, anchor)
-    fruits = [measure_fruit(f, objects, cam, opts) for f in objects if f.cls_name == "fruit"]
+    canopy = canopy_fruit_depths(objects, opts) if opts.fruit_depth == "canopy" else None
+    fruits = [measure_fruit(f, objects, cam, opts, canopy) for f in objects if f.cls_name == "fruit"]
     return Phenotypes(trunk, graft, height, fruits, incl, depth, src)

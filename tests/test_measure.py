@@ -95,8 +95,26 @@ def test_rejected_match_borrows_nearest_depth_and_says_so():
     assert ph.trunk_diameter.depth_source == "stem median (graft#1)"
     # a fruit whose match failed borrows the nearest fruit's depth, and says so
     objects.append(obj(3, "fruit", sphere_box((640.0, -700.0, 2400.0), 70.0, 70.0), None))
-    ph = measure_tree(objects, CAM)
+    ph = measure_tree(objects, CAM, MeasureOptions(fruit_depth="own"))
     assert ph.fruits[1].horizontal.flag == "fallback:depth-of-fruit#2"
+    ph = measure_tree(objects, CAM)
+    assert ph.fruits[1].horizontal.flag.startswith("fallback:canopy-median")
+    assert ph.fruits[1].horizontal.depth_mm == pytest.approx(2365.0)
+
+
+def test_canopy_median_overrules_a_mismatched_fruit():
+    depth = 2500.0
+    trunk = leaning_section_box((0.0, 900.0, depth), 60.0, 30.0, 0.0)
+    objects = [obj(0, "trunk", trunk, depth - 15.0)]
+    for i, (x, y) in enumerate([(0, -600), (120, -650), (-110, -560), (60, -500), (-40, -700)]):
+        z = depth + 40.0 * (i - 2)
+        objects.append(obj(i + 1, "fruit", sphere_box((x, y, z), 75.0, 75.0), z - 37.5))
+    objects[3] = obj(3, "fruit", objects[3].box, 4100.0)  # its match landed on the back row
+    own = measure_tree(objects, CAM, MeasureOptions(fruit_depth="own"))
+    ours = measure_tree(objects, CAM)
+    assert own.fruits[2].horizontal.value_mm > 1.5 * 75.0
+    for f in ours.fruits:
+        assert f.horizontal.value_mm == pytest.approx(75.0, rel=0.06)
 
 
 def test_no_detections_gives_missing_flags():
