@@ -495,10 +495,19 @@ def make_scene(rng: np.random.Generator, knobs: Knobs | None = None, seed: int |
     trees: list[Tree] = []
     target = 0
     n_front, n_back = (3, 5) if wide else (2, 3)
+    # Without the ultra-wide, trees beyond the main camera's side edges are not made at all (portrait 3:4
+    # field; a crown reaches ~1.1 m from its trunk).
+    tan_h = 0.75 * math.tan(math.radians(vfov_half_deg)) * 1.05
+
+    def unseen(x: float, z: float) -> bool:
+        return not wide and abs(x) > z * tan_h + 1300.0
+
     for k in range(-n_front, n_front + 1):
         x = k * spacing + rng.uniform(-120.0, 120.0) if k else 0.0
         z = row_z + (rng.uniform(-80.0, 80.0) if k else 0.0)
         h = target_height if k == 0 else float(np.clip(target_height + rng.normal(0, 250.0), 1900.0, 3900.0))
+        if unseen(x, z):
+            continue
         tree = make_tree(rng, len(trees), 0, (x, z), ground_y, h, leaf_count_scale=detail, style=style)
         if k == 0:
             target = len(trees)
@@ -510,8 +519,11 @@ def make_scene(rng: np.random.Generator, knobs: Knobs | None = None, seed: int |
     for k in range(-n_back, n_back + 1):
         x = k * spacing + back_shift + rng.uniform(-100.0, 100.0)
         h = float(np.clip(target_height + rng.normal(0, 300.0), 1900.0, 3900.0))
+        n_fruit = int(rng.integers(10, 40))
+        if unseen(x, row_z + ROW_SPACING_MM):
+            continue
         trees.append(make_tree(rng, len(trees), 1, (x, row_z + ROW_SPACING_MM), ground_y, h, leaf_scale=1.25,
-                               leaf_count_scale=0.45 * detail, n_fruit=int(rng.integers(10, 40)), style=style))
+                               leaf_count_scale=0.45 * detail, n_fruit=n_fruit, style=style))
 
     # Trellis: a post every ~9 m somewhere along each row, wires at fixed heights.
     posts: list[Tube] = []
