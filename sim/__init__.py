@@ -1,0 +1,10 @@
+"""Synthetic orchard: recorded phone pairs and labelled training images with exact ground truth.
+
+scene.py     the orchard row, trees, fruit, trellis, light and the tripod rig, all from one seed
+cameras.py   the profile's two pinhole cameras placed in the world (baseline, misalignment, pitch/roll)
+render.py    exact per-pixel ray casting of tubes and fruit, projected leaves, textured background, id buffer
+sensor.py    lens distortion (camera2's Android model), ultra-wide tone, blur, noise
+truth.py     phenotypes in mm as the paper measures them, and the labelled boxes
+pairs.py     main.jpg + ultrawide.jpg (phone EXIF), capture.json (camera2 writer), truth.json
+dataset.py   Ultralytics YOLO training sets;  preview.py  a contact sheet;  cli.py  `applepheno sim`
+"""
