@@ -163,7 +163,8 @@ def verify_sidecar(sidecar: Path, images: list[Path] | None = None, n_random: in
             bad, border_n = bad + u, border_n + ub
     report.checks.append(Check(
         f"fp16 boxes, {len(frames)} images",
-        f"{n16} vs {n_ref} boxes, {bad} unmatched" + (f" (+{border_n} at thr)" if border_n else ""),
+        f"{n16} vs {n_ref} boxes, {bad} unmatched" + (f" (+{border_n} at thr)" if border_n else "")
+        + ("" if n_ref else " (no boxes: weak check)"),
         f"IoU>{IOU_MATCH}, same class", bad == 0))
     report.checks.append(Check("fp16 heads (info)", f"max abs diff {head16:.2e}", "-", True))
     return report
