@@ -194,10 +194,30 @@ class Bench:
         rows = run_rounds(configs, self.args.threads, self.s.runs, self.s.warmup, self.s.rounds, self.s.call_runs,
                           max_s=self.args.max_config_s, omp_wait=self.args.omp_wait, log=_log)
         add_ratios(rows, (floor_section or {}).get("floor_ms", {}))
-        return {"rows": rows, "threads": self.args.threads, "runs_per_round": self.s.runs, "rounds": self.s.rounds,
-                "omp_wait_policy": self.args.omp_wait or "library default", "max_config_s": self.args.max_config_s,
+        return {"rows": rows, "ours_vs_pnnx": self.ours_vs_pnnx(), "threads": self.args.threads,
+                "runs_per_round": self.s.runs, "rounds": self.s.rounds, "omp_wait_policy": self.args.omp_wait or "library default", "max_config_s": self.args.max_config_s,
                 "warmup": self.s.warmup, "image": bench_image(), "ncnn_options": "fp16 storage/arithmetic on "
                 "(the device default), vulkan off", "model": self.model_info()}
+
+    def ours_vs_pnnx(self) -> dict:
+        """Our NCNN files against pnnx's, runs interleaved in one process (bench/detect_speed.py, the export
+        engineers' measurement): the fairest ratio of the two on a machine whose load drifts."""
+        import importlib.util
+
+        from applepheno.bench.harness import run_isolated
+
+        if importlib.util.find_spec("applepheno.bench.detect_speed") is None:
+            return {"not_run": "bench/detect_speed.py not present"}
+        model_dir = Path(next(iter(self.models.values())).ours).parents[1]
+        try:
+            iso = run_isolated("applepheno.bench.detect_speed:measure_detect_speed",
+                               {"model_dir": str(model_dir), "sizes": [list(hw) for hw in SIZES],
+                                "runs": 2 * self.s.runs, "threads": self.args.threads},
+                               threads=self.args.threads, omp_wait=self.args.omp_wait)
+        except Exception as exc:  # noqa: BLE001 - the rounds above still compare the two
+            return {"not_run": f"failed: {exc}"}
+        return {**iso.result, "peak_rss_mib": iso.peak_rss_mib, "model_dir": str(model_dir),
+                "omp_wait_policy": self.args.omp_wait or "library default"}
 
     def int8_accuracy(self) -> dict:
         from applepheno.bench.detector_map import detector_map50

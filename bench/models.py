@@ -3,7 +3,8 @@
 Weights: the shipped checkpoint models/yolov5s-apple.pt when it exists (its sidecar models/yolov5s-apple.yaml
 is the device default), else a random-weight YOLOv5s with 4 classes (seed 0): per-image time does not depend
 on the weights' values, but accuracy figures are then meaningless and every table says so.
-Exports are cached under runs/bench-cache/models/<tag>-<H>x<W>/ and redone when the checkpoint changes.
+Exports are cached under runs/bench-cache/models/<tag>/<H>x<W>/ (the layout bench/detect_speed.py reads) and
+redone when the checkpoint changes (the tag holds its hash).
 """
 
 from __future__ import annotations
@@ -69,7 +70,7 @@ def prepare_models(cache_dir: str | Path, sizes: list[tuple[int, int]], with_pnn
     stem = ckpt.stem if ckpt else "yolov5s-random"
     out, model = [], None
     for h, w in sizes:
-        folder = cache_dir / "models" / f"{tag}-{h}x{w}"
+        folder = cache_dir / "models" / tag / f"{h}x{w}"
         stamp = folder / "bench-export.json"
         ours, pnnx_side = folder / f"{stem}.yaml", folder / "pnnx" / f"{stem}.yaml"
         fresh = stamp.is_file() and ours.is_file() and (pnnx_side.is_file() or not with_pnnx)

@@ -70,11 +70,15 @@ def targets(results: dict) -> list[dict]:
                                                         if acc.get("random_weights") else ""))
         out.append({"target": "int8 detection under 30 ms with mAP@0.5 within 1 point",
                     "value": f"{i8:.1f} ms; {acc_txt}", "met": met})
+    inter = ((results.get("detect") or {}).get("ours_vs_pnnx") or {}).get("sizes", {})
     for sz in ("640x640", "640x480"):
-        ours, peer = med("ncnn (our files)", sz), med("ncnn (pnnx files)", sz)
+        if sz in inter:  # interleaved in one process: the fairer comparison
+            ours, peer, how = inter[sz]["ours_ms"], inter[sz]["pnnx_ms"], "interleaved in one process"
+        else:
+            ours, peer, how = med("ncnn (our files)", sz), med("ncnn (pnnx files)", sz), "separate processes"
         if ours and peer:
             out.append({"target": f"our NCNN files no slower than pnnx's in the same ncnn ({sz})",
-                        "value": f"{ours:.1f} vs {peer:.1f} ms = {ours / peer:.3f}x (issue 5 allows 1.05x)",
+                        "value": f"{ours:.1f} vs {peer:.1f} ms = {ours / peer:.3f}x, {how} (issue 5 allows 1.05x)",
                         "met": ours / peer <= 1.05})
     trees = (results.get("tree") or {}).get("phones", {})
     rm = trees.get("realme-gt-neo2")
@@ -149,6 +153,15 @@ def markdown(results: dict) -> str:
                          r["model_file"]])
         lines += _table(["backend", "HxW", "runs", "net median ms", "net p90 ms", "call median ms", "x 190 ms",
                          "x floor", "round medians ms", "peak RSS MiB", "model file"], rows)
+        ovp = de.get("ours_vs_pnnx") or {}
+        lines += ["", "Our NCNN files vs pnnx's, runs interleaved in one process (bench/detect_speed.py): "]
+        if ovp.get("sizes"):
+            lines.append("")
+            lines += _table(["HxW", "ours median ms", "pnnx median ms", "ours / pnnx", "runs each", "fp16 storage"],
+                            [[sz, _f(v["ours_ms"]), _f(v["pnnx_ms"]), _f(v["ratio"], 3), len(v["ours_runs_ms"]),
+                              v.get("fp16_storage")] for sz, v in ovp["sizes"].items()])
+        else:
+            lines[-1] += f"not run ({ovp.get('not_run', 'absent')})."
 
     i8 = results.get("int8")
     if _section_head(lines, "int8 (onnxruntime static quantization)", i8):
