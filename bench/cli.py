@@ -195,9 +195,10 @@ class Bench:
                           max_s=self.args.max_config_s, omp_wait=self.args.omp_wait, log=_log)
         add_ratios(rows, (floor_section or {}).get("floor_ms", {}))
         return {"rows": rows, "ours_vs_pnnx": self.ours_vs_pnnx(), "threads": self.args.threads,
-                "runs_per_round": self.s.runs, "rounds": self.s.rounds, "omp_wait_policy": self.args.omp_wait or "library default", "max_config_s": self.args.max_config_s,
-                "warmup": self.s.warmup, "image": bench_image(), "ncnn_options": "fp16 storage/arithmetic on "
-                "(the device default), vulkan off", "model": self.model_info()}
+                "runs_per_round": self.s.runs, "rounds": self.s.rounds, "warmup": self.s.warmup,
+                "omp_wait_policy": self.args.omp_wait or "library default", "max_config_s": self.args.max_config_s,
+                "image": bench_image(), "ncnn_options": "fp16 storage/arithmetic on (the device default), vulkan off",
+                "model": self.model_info()}
 
     def ours_vs_pnnx(self) -> dict:
         """Our NCNN files against pnnx's, runs interleaved in one process (bench/detect_speed.py, the export
