@@ -212,7 +212,9 @@ def markdown(results: dict) -> str:
         for phone, t in tr["phones"].items():
             if "phenotypes" in t:
                 lines.append("")
-                lines.append(f"{phone}: {t['detections']} boxes; flags {t['flags'] or 'none'}")
+                lines.append(f"{phone}: main decoded at 1/{t.get('main_decode_reduction', '?')}, ultra-wide "
+                             f"resampled x{t.get('ultrawide_upscale', '?')} into the virtual image; "
+                             f"{t['detections']} boxes; flags {t['flags'] or 'none'}")
 
     sm = results.get("sim")
     if _section_head(lines, "Simulator speed", sm):

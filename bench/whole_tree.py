@@ -87,7 +87,15 @@ def _tree_child(pair: str, sidecar: str, backend: str, threads: int, runs: int, 
             for s in STAGES:
                 stage_runs[s].append(result.timings_ms[s])
     d = result.as_dict()
-    return {"stages": {s: {k: v for k, v in Timing(t, warmup).as_dict().items() if k != "runs_ms"}
+    main_i, uw_i = result.pair.main.intrinsics, result.pair.ultrawide.intrinsics
+    work_focal = d["virtual_camera"]["focal_px"]
+    reduce = 1
+    if opts.mode == "fast":
+        from applepheno.device.virtual_focal import choose_jpeg_reduction
+
+        reduce = choose_jpeg_reduction(main_i.width_px, main_i.width_px * work_focal / main_i.focal_px)
+    return {"main_decode_reduction": reduce, "ultrawide_upscale": round(work_focal / uw_i.focal_px, 3),
+            "stages": {s: {k: v for k, v in Timing(t, warmup).as_dict().items() if k != "runs_ms"}
                        for s, t in stage_runs.items()},
             "first_run_ms": first, "main_wh": [result.pair.main.width_px, result.pair.main.height_px],
             "ultrawide_wh": [result.pair.ultrawide.width_px, result.pair.ultrawide.height_px],
