@@ -2,6 +2,7 @@
 
 import math
 
+import pytest
 import torch
 
 from applepheno.train.boxes import ciou_xywh
@@ -10,6 +11,15 @@ from applepheno.train.model import Model
 from applepheno.train.train import DEFAULT_HYP, load_hyp, make_optimizer
 
 IMGSZ = 256
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    # small convolutions run faster on one thread, and far faster when the two cores are shared
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
 
 
 def assigned(level_targets):

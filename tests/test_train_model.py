@@ -11,6 +11,15 @@ from applepheno.train.postprocess import decode, non_max_suppression
 NAMES = ["fruit", "graft", "trunk", "whole_tree"]
 
 
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    # small convolutions run faster on one thread, and far faster when the two cores are shared
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 @pytest.fixture(scope="module")
 def yolov5s():
     torch.manual_seed(0)

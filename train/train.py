@@ -223,6 +223,8 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
     wdir = save_dir / "weights"
     if main_proc:
         wdir.mkdir(parents=True, exist_ok=True)
+        for stale in wdir.glob(".*.tmp"):  # left by a kill in the middle of a save
+            stale.unlink(missing_ok=True)
         (save_dir / "args.yaml").write_text(yaml.safe_dump({**asdict(cfg), "hyp_resolved": hyp}, sort_keys=False))
         print(f"training {data.yaml_path} -> {save_dir.resolve()} (results.csv, weights/last.pt, weights/best.pt)")
 
