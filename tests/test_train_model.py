@@ -103,3 +103,20 @@ def test_checkpoint_round_trip_and_fp16_strip(tmp_path):
     for r, o in zip(ref, load_checkpoint(small)(x)):
         assert o.dtype == torch.float32
         assert torch.allclose(r, o, atol=0.05, rtol=0.01)
+
+
+def test_fused_model_gives_the_same_raw_maps():
+    torch.manual_seed(0)
+    m = Model(nc=4, variant="n", verbose=False)
+    for mod in m.modules():  # non-trivial BN statistics
+        if isinstance(mod, torch.nn.BatchNorm2d):
+            mod.running_mean.uniform_(-0.5, 0.5)
+            mod.running_var.uniform_(0.5, 2.0)
+    m.eval()
+    x = torch.rand(1, 3, 96, 128)
+    ref = m(x)
+    n_bn = sum(isinstance(mod, torch.nn.BatchNorm2d) for mod in m.modules())
+    fused = m.fuse()
+    assert n_bn > 0 and not any(isinstance(mod, torch.nn.BatchNorm2d) for mod in fused.modules())
+    for r, f in zip(ref, fused(x)):
+        assert torch.allclose(r, f, atol=1e-4, rtol=1e-4)

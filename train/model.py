@@ -237,6 +237,15 @@ class Model(nn.Module):
             b.data[:, 4] += math.log(8 / (640 / float(s)) ** 2)
             b.data[:, 5:5 + det.nc] += math.log(0.6 / (det.nc - 0.99999))  # b is a view: edits conv.bias
 
+    @torch.no_grad()
+    def fuse(self) -> Model:
+        """Fold every BatchNorm into its convolution (inference/export only; same outputs, fewer ops)."""
+        for m in self.modules():
+            if isinstance(m, Conv) and isinstance(m.bn, nn.BatchNorm2d):
+                m.conv = fuse_conv_bn(m.conv, m.bn)
+                m.bn = nn.Identity()
+        return self
+
     def info(self, imgsz: int = 640) -> str:
         n_params = sum(p.numel() for p in self.parameters())
         return (f"YOLOv5{self.yaml.get('variant', '')} nc={self.nc}: {len(self.model)} layers, "
@@ -264,6 +273,17 @@ def gflops(model: nn.Module, imgsz: int = 640) -> float:
     for h in hooks:
         h.remove()
     return 2 * macs * (imgsz / 256) ** 2 / 1e9
+
+
+def fuse_conv_bn(conv: nn.Conv2d, bn: nn.BatchNorm2d) -> nn.Conv2d:
+    """conv then bn (running statistics) as one convolution with bias."""
+    fused = nn.Conv2d(conv.in_channels, conv.out_channels, conv.kernel_size, conv.stride, conv.padding,
+                      groups=conv.groups, bias=True).to(conv.weight.device)
+    scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+    fused.weight.copy_(conv.weight * scale.view(-1, 1, 1, 1))
+    bias = conv.bias if conv.bias is not None else torch.zeros_like(bn.running_mean)
+    fused.bias.copy_(bn.bias + (bias - bn.running_mean) * scale)
+    return fused.requires_grad_(False)
 
 
 def unwrap(model: nn.Module) -> Model:
