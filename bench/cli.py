@@ -213,7 +213,7 @@ class Bench:
         try:
             iso = run_isolated("applepheno.bench.detect_speed:measure_detect_speed",
                                {"model_dir": str(model_dir), "sizes": [list(hw) for hw in SIZES],
-                                "runs": 2 * self.s.runs, "threads": self.args.threads},
+                                "runs": self.s.runs, "threads": self.args.threads},
                                threads=self.args.threads, omp_wait=self.args.omp_wait)
         except Exception as exc:  # noqa: BLE001 - the rounds above still compare the two
             return {"not_run": f"failed: {exc}"}
