@@ -191,6 +191,8 @@ class Model(nn.Module):
     def __init__(self, cfg: dict | str | Path | None = None, nc: int | None = None,
                  variant: str | None = None, names: list[str] | None = None, verbose: bool = True):
         super().__init__()
+        if nc is None and names is not None:
+            nc = len(names)  # the names decide the class count unless told otherwise
         self.yaml = resolve_yaml(cfg, nc, variant)
         self.nc = int(self.yaml["nc"])
         self.names = list(names) if names is not None else [str(i) for i in range(self.nc)]

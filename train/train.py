@@ -185,13 +185,13 @@ def make_checkpoint(model: nn.Module, ema: ModelEMA, optimizer, cfg: TrainConfig
     net = unwrap(model)
     return {
         "model_yaml": net.yaml,
-        "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
+        "state_dict": {k: v.detach().cpu().clone() for k, v in net.state_dict().items()},
         "names": list(net.names),
         "imgsz": cfg.imgsz,
         "epoch": epoch,
         "best_fitness": float(best_fitness),
         "optimizer": optimizer.state_dict(),
-        "ema": {"state_dict": {k: v.detach().clone() for k, v in ema.ema.state_dict().items()},
+        "ema": {"state_dict": {k: v.detach().cpu().clone() for k, v in ema.ema.state_dict().items()},
                 "updates": ema.updates},
         "train_args": {**asdict(cfg), "hyp_resolved": hyp},
     }
@@ -277,6 +277,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
     nms = NmsSettings()
     last_opt_step = start_epoch * nb - 1
+    bad_batches = 0
     if main_proc:
         print(f"{len(train_ds)} train / {len(data.val)} val images, imgsz {cfg.imgsz}, batch {batch} x {world} "
               f"(accumulate {accumulate} -> nominal {nbs}), {cfg.epochs} epochs, device {device}, "
@@ -311,8 +312,13 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
             loss, items = loss_fn([r.float() for r in raw], targets)
             if world > 1:
                 loss = loss * world  # DDP averages gradients over processes; YOLOv5 sums them
-            if not torch.isfinite(loss):
-                raise RuntimeError(f"non-finite loss {items.tolist()} at epoch {epoch} batch {i}")
+            if not torch.isfinite(loss):  # e.g. an fp16 overflow in the forward pass: skip, do not die
+                bad_batches += 1
+                if bad_batches > 20:
+                    raise RuntimeError(f"non-finite loss in {bad_batches} batches (last: epoch {epoch}, batch {i})")
+                print(f"warning: non-finite loss {items.tolist()} at epoch {epoch} batch {i}; skipped",
+                      file=sys.stderr)
+                continue
             scaler.scale(loss).backward()
             if ni - last_opt_step >= accumulate:
                 scaler.unscale_(optimizer)
