@@ -127,6 +127,24 @@ def _virtual_pair(pair: RecordedPair, main_img, uw_img, main_dec, uw_dec, rotati
                               main_native=pair.main.intrinsics, rotation=rotation, distortion=distortion)
 
 
+def pair_consistency(detected: list[Detected], max_cross_mad_px: float = 1.5,
+                     min_ok_fraction: float = 0.35) -> tuple[bool, str]:
+    """Do the matches say the two photos show one scene?
+
+    In a real pair every object lands on its epipolar line, so the matches' offsets across the baseline
+    agree to a fraction of a px; photos of two scenes still give look-alike matches here and there, but
+    scattered across the band and few.
+    """
+    ok = [d for d in detected if d.match is not None and d.match.ok]
+    if len(detected) < 4:
+        return True, ""
+    frac = len(ok) / len(detected)
+    cross = np.array([d.match.cross_px for d in ok]) if ok else np.zeros(1)
+    mad = float(np.median(np.abs(cross - np.median(cross))))
+    why = f"{len(ok)} of {len(detected)} boxes matched, cross-baseline spread {mad:.2f} px"
+    return frac >= min_ok_fraction and (len(ok) < 3 or mad <= max_cross_mad_px), why
+
+
 def _probe_width(gray, probe: StemProbe, cam) -> float | None:
     """Read one probe in the virtual main image; the width comes back in main-photo px."""
     (x, y), = cam.from_main_px([[probe.x_px, probe.y_px]])
@@ -229,6 +247,10 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
             disp = m.disparity_px - offset_px * cam.focal_px / calib_focal
             depth = cam.focal_px * baseline / disp if disp > 0 else None
         detected.append(Detected(det.name, det.score, (mx1, my1, mx2, my2), det.box, m, depth))
+    consistent, why = pair_consistency(detected)
+    if not consistent:
+        for d in detected:
+            d.depth_mm = None
     t4 = time.perf_counter()
     timings["match"] = (t4 - t3) * 1000
 
@@ -247,6 +269,8 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     flags = []
     if not detected:
         flags.append("no detections")
+    elif not consistent:
+        flags.append(f"every match rejected: the two photos do not look like one scene ({why})")
     elif not any(d.depth_mm is not None for d in detected):
         flags.append("every match rejected: the two photos may not show the same scene")
     for name, val in (("trunk_diameter", phen.trunk_diameter), ("ground_diameter", phen.ground_diameter),

@@ -1,0 +1,163 @@
+"""The device runtime end to end on simulator pairs: depth, truth-blindness, batch behaviour, bad input."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from applepheno.cli import main
+from applepheno.device.detect import load_detector
+from applepheno.device.oracle import OracleDetector
+from applepheno.device.pipeline import run_pair
+from applepheno.device.profiles import load_profile
+from applepheno.sim.pairs import make_pair
+from applepheno.sim.scene import Knobs
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL = ROOT / "models" / "yolov5n-apple.yaml"
+
+
+@pytest.fixture(scope="module")
+def full_res_pair(tmp_path_factory) -> Path:
+    """One Realme GT Neo2 pair at full resolution with default realism (misalignment, distortion, noise)."""
+    out = tmp_path_factory.mktemp("pairs")
+    return make_pair(load_profile("realme-gt-neo2"), 4242, 1, out, 1.0, Knobs(), True, False)
+
+
+@pytest.fixture(scope="module")
+def small_pairs(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("small")
+    for i in (1, 2):
+        make_pair(load_profile("realme-gt-neo2"), 77, i, out, 0.25, Knobs(), True, False)
+    return out
+
+
+def test_stem_depth_within_2_percent_of_truth(full_res_pair):
+    truth = json.loads((full_res_pair / "truth.json").read_text())
+    result = run_pair(full_res_pair, OracleDetector(full_res_pair / "truth.json"))
+    assert result.rectification == "capture.json"
+    graft_z = truth["tree"]["graft_center_mm"][2]
+    trunk = result.phenotypes.trunk_diameter
+    graft = result.phenotypes.ground_diameter
+    for value in (trunk, graft):
+        assert value.flag == "measured"
+        # the match sees the stem's near surface: compare the axis depth
+        axis_depth = value.depth_mm + value.value_mm / 2
+        assert axis_depth == pytest.approx(graft_z, rel=0.02)
+
+
+def test_runtime_never_reads_truth(small_pairs, tmp_path):
+    detector = load_detector(MODEL, backend="ncnn")
+    pair = next(small_pairs.glob("tree_*"))
+    blind = tmp_path / pair.name
+    shutil.copytree(pair, blind)
+    (blind / "truth.json").unlink()
+
+    def strip(d: dict) -> dict:
+        d = dict(d)
+        d.pop("timings_ms")
+        d.pop("pair")
+        d.pop("main")
+        d.pop("ultrawide")
+        return d
+
+    a = strip(run_pair(pair, detector).as_dict())
+    b = strip(run_pair(blind, detector).as_dict())
+    assert json.dumps(a, sort_keys=True, default=str) == json.dumps(b, sort_keys=True, default=str)
+
+
+def _bad_batch(small_pairs: Path, root: Path) -> Path:
+    good = sorted(small_pairs.glob("tree_*"))
+    shutil.copytree(good[0], root / "a_good")
+    # swapped file names: the reader decides by EXIF focal length
+    swapped = root / "b_swapped"
+    swapped.mkdir()
+    shutil.copy(good[0] / "main.jpg", swapped / "ultrawide.jpg")
+    shutil.copy(good[0] / "ultrawide.jpg", swapped / "main.jpg")
+    truncated = root / "c_truncated"
+    shutil.copytree(good[1], truncated)
+    data = (truncated / "main.jpg").read_bytes()
+    (truncated / "main.jpg").write_bytes(data[: len(data) // 2])
+    not_image = root / "d_not_an_image"
+    shutil.copytree(good[1], not_image)
+    (not_image / "ultrawide.jpg").write_text("this is not a photo\n")
+    # two photos of different scenes: main of one tree, ultra-wide of another
+    mismatched = root / "e_mismatched"
+    mismatched.mkdir()
+    shutil.copy(good[0] / "main.jpg", mismatched / "main.jpg")
+    shutil.copy(good[1] / "ultrawide.jpg", mismatched / "ultrawide.jpg")
+    return root
+
+
+def test_batch_goes_on_past_bad_items(small_pairs, tmp_path, capsys):
+    batch = _bad_batch(small_pairs, tmp_path / "batch")
+    out = tmp_path / "out" / "results.csv"
+    rc = main(["measure", str(batch), "--out", str(out), "--model", str(MODEL)])
+    err = capsys.readouterr().err
+    assert rc == 1  # something failed, and the exit code says so
+    rows = {r["tree"]: r for r in __import__("csv").DictReader(out.open())}
+    assert set(rows) == {"a_good", "b_swapped", "c_truncated", "d_not_an_image", "e_mismatched"}
+    assert rows["a_good"]["status"] == "ok"
+    assert rows["b_swapped"]["status"] == "ok"
+    assert rows["c_truncated"]["status"] == "failed" and "main.jpg" in rows["c_truncated"]["error"]
+    assert rows["d_not_an_image"]["status"] == "failed" and "ultrawide.jpg" in rows["d_not_an_image"]["error"]
+    for line in err.strip().splitlines():
+        assert line.startswith("applepheno measure: "), line  # one line per problem, no traceback
+    assert "Traceback" not in err
+    # nothing half-written beside the results
+    assert not [p for p in out.parent.rglob(".*") if p.is_file()]
+    assert (out.parent / "results_trees" / "a_good.json").exists()
+    assert not (out.parent / "results_trees" / "c_truncated.json").exists()
+
+
+def test_mismatched_pair_is_flagged(small_pairs, tmp_path):
+    detector = OracleDetector(next(small_pairs.glob("tree_*")) / "truth.json")
+    good = sorted(small_pairs.glob("tree_*"))
+    mismatched = tmp_path / "mismatched"
+    mismatched.mkdir()
+    shutil.copy(good[0] / "main.jpg", mismatched / "main.jpg")
+    shutil.copy(good[1] / "ultrawide.jpg", mismatched / "ultrawide.jpg")
+    result = run_pair(mismatched, detector)
+    assert all(d.depth_mm is None for d in result.detections)
+    assert any(f.startswith("every match rejected") for f in result.flags)
+    assert result.phenotypes.trunk_diameter.flag == "missing"
+
+
+def test_no_detections_is_flagged(small_pairs):
+    pair = next(small_pairs.glob("tree_*"))
+    result = run_pair(pair, lambda image: [])
+    assert "no detections" in result.flags
+    ph = result.phenotypes
+    assert ph.trunk_diameter.flag == ph.ground_diameter.flag == ph.tree_height.flag == "missing"
+
+
+@pytest.mark.parametrize("content", [None, b"7767517\nnot a model\n", b"\x00\x01garbage"])
+def test_missing_or_malformed_model_is_one_line(small_pairs, tmp_path, capsys, content):
+    model = tmp_path / "model.yaml"
+    if content is not None:
+        model.write_bytes(content)
+    rc = main(["measure", str(next(small_pairs.glob("tree_*"))), "--out", str(tmp_path / "r.csv"),
+               "--model", str(model)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert len(err.splitlines()) == 1 and "model.yaml" in err
+    assert not (tmp_path / "r.csv").exists()
+
+
+def test_overlay_and_evaluate(small_pairs, tmp_path, capsys):
+    out = tmp_path / "results.csv"
+    rc = main(["measure", str(small_pairs), "--out", str(out), "--model", str(MODEL), "--overlay",
+               str(tmp_path / "overlay"), "--table"])
+    assert rc == 0
+    assert len(list((tmp_path / "overlay").glob("*.jpg"))) == 2
+    printed = capsys.readouterr().out
+    assert "trunk mm" in printed
+    rc = main(["evaluate", str(out), "--truth", str(small_pairs)])
+    printed = capsys.readouterr().out
+    assert rc == 0
+    assert "MAPE (%) paper" in printed and "11.20" in printed
+    report = json.loads((tmp_path / "results_evaluation.json").read_text())
+    assert report["trees"] == 2
+    assert np.isfinite(report["table"]["tree_height"]["mape_pct"]) or report["table"]["tree_height"]["n"] == 0
