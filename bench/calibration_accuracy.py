@@ -89,6 +89,32 @@ def far_scene_capture(truth: dict, main: Intrinsics, uw: Intrinsics, baseline_mm
                                   tuple(baseline_mm), name="far scene (bench)")
 
 
+def graft_depth_error_pct(truth: dict, r_est: np.ndarray, kappa_est: tuple | None, offset_norm: float,
+                          baseline_mm: tuple) -> float:
+    """Depth error at the graft that the calibration alone causes (no matching noise), percent.
+
+    The graft's true 3D point is imaged by the rendered ultra-wide (true rotation and distortion), corrected
+    with the estimate (its distortion and rotation), and its disparity along the baseline against the main
+    image gives depth by Eq. 1, less the calibration's offset.
+    """
+    x = np.array(truth["tree"]["graft_center_mm"], float)
+    b = np.asarray(baseline_mm, float)
+    r_true = np.array(truth["camera"]["rotation_main_from_uw"])
+    kappa_true = tuple(truth["knobs"]["drawn"]["uw_distortion_android_upright"])
+    q = r_true.T @ (x - b)
+    q = q[:2] / q[2]
+    xd = q.copy()
+    for _ in range(50):  # the photo's distorted coordinates: invert undistort(xd) = q by fixed point
+        xd = xd - (android_undistort_points(xd[None], kappa_true)[0] - q)
+    q_est = android_undistort_points(xd[None], kappa_est)[0] if kappa_est is not None else xd
+    v = r_est @ np.array([q_est[0], q_est[1], 1.0])
+    m = x / x[2]
+    b_dir = b[:2] / np.linalg.norm(b[:2])
+    d_norm = float(np.dot(m[:2] - v[:2] / v[2], b_dir)) - offset_norm
+    z_est = np.linalg.norm(b) / d_norm if d_norm > 0 else math.inf
+    return float(100 * (z_est - x[2]) / x[2])
+
+
 def evaluate_pair(folder: Path, opts: cal.EstimateOptions, mode: str = "self") -> dict:
     truth = json.loads((folder / "truth.json").read_text())
     r_true = np.array(truth["camera"]["rotation_main_from_uw"])
@@ -124,6 +150,13 @@ def evaluate_pair(folder: Path, opts: cal.EstimateOptions, mode: str = "self") -
             shift_rad -= calib.disparity_offset_px / calib.focal_px
             out["disparity_offset_px"] = calib.disparity_offset_px
         out["depth_error_pct_from_weak"] = float(100 * shift_rad * out["distance_mm"] / pair.baseline_length_mm)
+        kappa_est = est.uw_distortion_android or (calib.uw_distortion_android if calib is not None else None)
+        offset_norm = calib.disparity_offset_px / calib.focal_px if calib is not None and calib.offset_estimated \
+            else 0.0
+        out["graft_depth_error_pct"] = graft_depth_error_pct(truth, est.R_main_from_uw, kappa_est, offset_norm,
+                                                             pair.baseline_mm)
+        out["graft_depth_error_pct_uncorrected"] = graft_depth_error_pct(truth, np.eye(3), None, 0.0,
+                                                                         pair.baseline_mm)
         k_true = truth.get("knobs", {}).get("drawn", {}).get("uw_distortion_android_upright")
         if est.uw_distortion_android and k_true:
             out["k1_estimated"], out["k1_true"] = est.uw_distortion_android[0], k_true[0]
@@ -155,6 +188,11 @@ def summarise(rows: list[dict]) -> str:
     lines.append(f"well-observed angles within 0.02 degree (median): {'yes' if within else 'NO'}")
     lines.append(f"depth error implied by the weak-angle error alone: median {np.median(dep):.1f} %, "
                  f"p90 {np.percentile(dep, 90):.1f} %")
+    g = np.abs([r["graft_depth_error_pct"] for r in ok])
+    g0 = np.abs([r["graft_depth_error_pct_uncorrected"] for r in ok])
+    lines.append(f"graft depth error from the calibration alone (no matching noise): median {np.median(g):.2f} %, "
+                 f"p90 {np.percentile(g, 90):.2f} %; uncorrected (nominal geometry): median {np.median(g0):.1f} %, "
+                 f"p90 {np.percentile(g0, 90):.1f} %")
     k = [(r["k1_estimated"], r["k1_true"]) for r in ok if "k1_estimated" in r]
     if k:
         dk = np.abs([a - b for a, b in k])
