@@ -64,6 +64,7 @@ class TrainConfig:
     cos_lr: bool = False  # cosine instead of linear lr decay (YOLOv5's default is linear)
     device: str = ""  # "" = CUDA if present else CPU; "cpu"; "0" / "cuda:0"
     workers: int = 2
+    threads: int = 0  # torch CPU threads; 0 = torch's default. 1 is faster on a shared, busy CPU
     cache: bool = True  # keep the resized images in RAM
     project: str = "runs/train"
     name: str = "exp"
@@ -210,6 +211,8 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
     else:
         save_dir = increment_dir(Path(cfg.project) / cfg.name, cfg.exist_ok)
     device = select_device(cfg.device, local_rank)
+    if cfg.threads > 0:
+        torch.set_num_threads(cfg.threads)
     if world > 1:
         if device.type == "cuda":
             torch.cuda.set_device(device)
