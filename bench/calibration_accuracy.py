@@ -188,11 +188,13 @@ def summarise(rows: list[dict]) -> str:
     lines.append(f"well-observed angles within 0.02 degree (median): {'yes' if within else 'NO'}")
     lines.append(f"depth error implied by the weak-angle error alone: median {np.median(dep):.1f} %, "
                  f"p90 {np.percentile(dep, 90):.1f} %")
-    g = np.abs([r["graft_depth_error_pct"] for r in ok])
-    g0 = np.abs([r["graft_depth_error_pct_uncorrected"] for r in ok])
+    # A disparity pushed to <= 0 has no finite depth: counted, and clipped to 1000 % for the percentiles.
+    g = np.minimum(np.abs([r["graft_depth_error_pct"] for r in ok]), 1000.0)
+    g0 = np.minimum(np.abs([r["graft_depth_error_pct_uncorrected"] for r in ok]), 1000.0)
     lines.append(f"graft depth error from the calibration alone (no matching noise): median {np.median(g):.2f} %, "
-                 f"p90 {np.percentile(g, 90):.2f} %; uncorrected (nominal geometry): median {np.median(g0):.1f} %, "
-                 f"p90 {np.percentile(g0, 90):.1f} %")
+                 f"p90 {np.percentile(g, 90):.2f} % ({int(np.sum(g >= 1000))} without finite depth); uncorrected "
+                 f"(nominal geometry): median {np.median(g0):.1f} %, p90 {np.percentile(g0, 90):.1f} % "
+                 f"({int(np.sum(g0 >= 1000))} without finite depth)")
     k = [(r["k1_estimated"], r["k1_true"]) for r in ok if "k1_estimated" in r]
     if k:
         dk = np.abs([a - b for a, b in k])
