@@ -39,10 +39,11 @@ def _export_dir(model_dir: Path, hw: tuple[int, int], weights: str | Path | None
     return folder
 
 
-def _time_ms(det: NcnnDetector, x: np.ndarray) -> float:
-    t0 = time.perf_counter()
+def _time_ms(det: NcnnDetector, x: np.ndarray) -> tuple[float, float]:
+    """(wall ms, process CPU ms) of one forward pass; CPU time is steadier on a shared machine."""
+    t0, c0 = time.perf_counter(), time.process_time()
     det.run(x)
-    return (time.perf_counter() - t0) * 1000
+    return (time.perf_counter() - t0) * 1000, (time.process_time() - c0) * 1000
 
 
 def measure_detect_speed(model_dir: str | Path, sizes: list[tuple[int, int]] = ((640, 640), (640, 480)),
@@ -67,10 +68,14 @@ def measure_detect_speed(model_dir: str | Path, sizes: list[tuple[int, int]] = (
             pair = ((ours, t_ours), (peer, t_peer)) if k % 2 == 0 else ((peer, t_peer), (ours, t_ours))
             for det, acc in pair:
                 acc.append(_time_ms(det, x))
-        m_ours, m_peer = statistics.median(t_ours), statistics.median(t_peer)
+        med = {k: statistics.median(t[i] for t in acc) for k, acc, i in
+               [("ours", t_ours, 0), ("pnnx", t_peer, 0), ("ours_cpu", t_ours, 1), ("pnnx_cpu", t_peer, 1)]}
         results["sizes"][f"{hw[0]}x{hw[1]}"] = {
-            "ours_ms": round(m_ours, 2), "pnnx_ms": round(m_peer, 2), "ratio": round(m_ours / m_peer, 4),
-            "ours_runs_ms": [round(t, 2) for t in t_ours], "pnnx_runs_ms": [round(t, 2) for t in t_peer],
+            "ours_ms": round(med["ours"], 2), "pnnx_ms": round(med["pnnx"], 2),
+            "ratio": round(med["ours"] / med["pnnx"], 4),
+            "ours_cpu_ms": round(med["ours_cpu"], 2), "pnnx_cpu_ms": round(med["pnnx_cpu"], 2),
+            "cpu_ratio": round(med["ours_cpu"] / med["pnnx_cpu"], 4),
+            "ours_runs_ms": [round(t[0], 2) for t in t_ours], "pnnx_runs_ms": [round(t[0], 2) for t in t_peer],
             "fp16_storage": bool(ours.net.opt.use_fp16_storage), "dir": str(folder)}
     return results
 
@@ -91,9 +96,11 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     res = measure_detect_speed(args.model_dir, args.sizes, args.runs, args.threads, weights=args.weights)
     print(f"ncnn, {res['threads']} threads, median of {res['runs']} interleaved runs ({res['machine']})")
-    print(f"{'size':<10} {'ours ms':>9} {'pnnx ms':>9} {'ours/pnnx':>10}")
+    print(f"{'size':<10} {'ours ms':>9} {'pnnx ms':>9} {'ours/pnnx':>10}   {'ours cpu':>9} {'pnnx cpu':>9} "
+          f"{'ratio':>6}")
     for size, r in res["sizes"].items():
-        print(f"{size:<10} {r['ours_ms']:>9.1f} {r['pnnx_ms']:>9.1f} {r['ratio']:>10.3f}")
+        print(f"{size:<10} {r['ours_ms']:>9.1f} {r['pnnx_ms']:>9.1f} {r['ratio']:>10.3f}   "
+              f"{r['ours_cpu_ms']:>9.1f} {r['pnnx_cpu_ms']:>9.1f} {r['cpu_ratio']:>6.3f}")
     if args.json:
         args.json.write_text(json.dumps(res, indent=1))
     return 0

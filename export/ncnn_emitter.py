@@ -111,10 +111,11 @@ def _decode(v):
 
 # ---------------------------------------------------------------------------------------------- converter
 class _Converter:
-    def __init__(self, model, path: Path):
+    def __init__(self, model, path: Path, declare_input_shape: bool = False):
         import onnx.numpy_helper as nh
 
         self.path = path
+        self.declare_input_shape = declare_input_shape
         g = model.graph
         self.graph = g
         self.consts: dict[str, np.ndarray] = {t.name: nh.to_array(t) for t in g.initializer}
@@ -231,7 +232,10 @@ class _Converter:
                             f"got {shape}")
         name = self._unique("images" if inputs[0].name == "images" else inputs[0].name)
         self.blob[inputs[0].name] = name
-        self._add(Layer("Input", self._lname(name), [], [name], {0: shape[3], 1: shape[2], 2: shape[1]}))
+        # the input's shape stays undeclared (as pnnx writes it): with the hint ncnn picked slower
+        # convolution pipelines for YOLOv5s on x86 (bench/detect_speed.py, ~10 % CPU time)
+        params = {0: shape[3], 1: shape[2], 2: shape[1]} if self.declare_input_shape else {}
+        self._add(Layer("Input", self._lname(name), [], [name], params))
         for node in g.node:
             if id(node) in self.done or node.op_type == "Constant":
                 continue
@@ -571,20 +575,20 @@ def _atomic_write(path: Path, data: bytes) -> None:
     tmp.replace(path)
 
 
-def convert(onnx_path: str | Path) -> list[Layer]:
+def convert(onnx_path: str | Path, declare_input_shape: bool = False) -> list[Layer]:
     """The ncnn layers of an ONNX file (no files written)."""
     onnx_path = Path(onnx_path)
-    return _Converter(load_onnx(onnx_path), onnx_path).convert()
+    return _Converter(load_onnx(onnx_path), onnx_path, declare_input_shape).convert()
 
 
 def onnx_to_ncnn(onnx_path: str | Path, param_path: str | Path, bin_path: str | Path, fp16: bool = False,
-                 extra_bins: dict[str, bool] | None = None) -> list[Layer]:
+                 extra_bins: dict[str, bool] | None = None, declare_input_shape: bool = False) -> list[Layer]:
     """Write `param_path` and `bin_path` (fp16 convolution weights if fp16) for an ONNX file.
 
     `extra_bins` maps further .bin paths to their fp16 flag: the same param reads either, since the storage
     type travels in each weight's flag. Returns the layers written.
     """
-    layers = convert(onnx_path)
+    layers = convert(onnx_path, declare_input_shape)
     write_param(layers, param_path)
     _atomic_write(Path(bin_path), bin_bytes(layers, fp16))
     for path, half in (extra_bins or {}).items():
