@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 DATA    ?= data/sim300
 EPOCHS  ?= 60
 IMGSZ   ?= 640
-WEIGHTS ?= models/yolov5s-apple.pt
+WEIGHTS ?= models/yolov5n-apple.pt
 NCNN_OUT ?= models
 
 .PHONY: setup test lint demo train export-ncnn bench clean
@@ -29,8 +29,14 @@ lint: $(STAMP)
 demo: $(STAMP)
 	$(BIN)/applepheno measure demo/pairs --out runs/demo/results.csv --overlay runs/demo/overlay --table
 
+# The simulator set is generated when missing; --paper-augment materialises the paper's 1200-image split.
+# On a CPU, one torch thread per process trains fastest (OMP spin-waiting hurts on a shared machine).
+VARIANT ?= s
+THREADS ?= 1
 train: $(STAMP)
-	$(BIN)/applepheno train --data $(DATA) --epochs $(EPOCHS) --imgsz $(IMGSZ)
+	test -f $(DATA)/data.yaml || $(BIN)/applepheno sim dataset --images 300 --seed 1 --out $(DATA)
+	OMP_NUM_THREADS=$(THREADS) $(BIN)/applepheno train --data $(DATA) --paper-augment --variant $(VARIANT) \
+		--epochs $(EPOCHS) --imgsz $(IMGSZ) --threads $(THREADS)
 
 export-ncnn: $(STAMP)
 	$(BIN)/applepheno export ncnn --weights $(WEIGHTS) --out $(NCNN_OUT) --pnnx

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from applepheno.errors import UserError
 
-DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "yolov5s-apple.yaml"
+DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "yolov5n-apple.yaml"
 
 
 def register(parser: argparse.ArgumentParser) -> None:

@@ -115,6 +115,8 @@ def _rectification(pair: RecordedPair, opts: PipelineOptions) -> tuple[np.ndarra
         rotation, how = opts.calibration.rotation_main_from_uw, f"calibration ({opts.calibration.source})"
     if opts.use_capture and pair.ultrawide.distortion_opencv is not None:
         distortion = pair.ultrawide.distortion_opencv
+    if opts.calibration is not None and getattr(opts.calibration, "uw_distortion_opencv", None) is not None:
+        distortion = opts.calibration.uw_distortion_opencv
     return rotation, distortion, how
 
 
@@ -216,9 +218,11 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
         from applepheno.device import calibration
 
         est = calibration.refine_per_pair(vp.main, vp.camera.intrinsics, uw_img, uw_dec, pair.baseline_mm,
-                                          opts.calibration, prior_R=rotation)
+                                          opts.calibration, prior_R=rotation, uw_distortion=distortion)
         if est.ok:
             rotation, rect = est.R_main_from_uw, rect + " + per-pair self-calibration"
+            # the rotation was fitted together with this distortion: warp with both
+            distortion = est.uw_distortion_opencv or distortion
             vp = _virtual_pair(pair, main_img, uw_img, main_dec, uw_dec, rotation, distortion, opts)
         else:
             rect += f" (self-calibration refused: {est.reason})"
@@ -232,7 +236,8 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
 
     baseline = cam.baseline_length_mm
     d_min, d_max = disparity_range_px(cam.focal_px, baseline, opts.depth_min_mm, opts.depth_max_mm)
-    offset_px = getattr(opts.calibration, "disparity_offset_px", 0.0) or 0.0
+    # A calibration's disparity offset (what a point at infinity shows) is subtracted at this focal.
+    offset_px = opts.calibration.disparity_offset_at(cam.focal_px) if opts.calibration is not None else 0.0
     detected: list[Detected] = []
     for det in detections:
         x1, y1, x2, y2 = det.box
@@ -243,8 +248,7 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
         depth = None
         if m.ok and m.disparity_px is not None:
             # The calibration's offset is in the virtual pixels of its own working focal; scale it here.
-            calib_focal = getattr(opts.calibration, "focal_px", cam.focal_px)
-            disp = m.disparity_px - offset_px * cam.focal_px / calib_focal
+            disp = m.disparity_px - offset_px
             depth = cam.focal_px * baseline / disp if disp > 0 else None
         detected.append(Detected(det.name, det.score, (mx1, my1, mx2, my2), det.box, m, depth))
     consistent, why = pair_consistency(detected)
