@@ -135,9 +135,10 @@ def evaluate(results_csv: Path, truth_root: Path, iou_min: float = 0.5, min_visi
 
 
 def format_table3(report: dict) -> str:
-    names = [title for _, title in PHENOTYPES]
-    w = 15
-    head = f"{'':<22}" + "".join(f"{n.replace(' diameter', ''):>{w}}" for n in names)
+    short = {"trunk_diameter": "Trunk diam.", "tree_height": "Tree height", "ground_diameter": "Ground diam.",
+             "fruit_horizontal": "Fruit horiz.", "fruit_vertical": "Fruit vert."}
+    w = 14
+    head = f"{'':<22}" + "".join(f"{short[k]:>{w}}" for k, _ in PHENOTYPES)
     lines = [head]
     for label, idx, fmt in (("MAPE (%)", 0, "{:.2f}"), ("MAE (mm)", 1, "{:.2f}"), ("RMSE (mm)", 2, "{:.2f}")):
         ours = []
