@@ -22,6 +22,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", type=Path, default=DEFAULT_MODEL,
                         help="detector sidecar YAML (default: %(default)s)")
     parser.add_argument("--backend", choices=["ncnn", "onnxruntime", "opencv"], default="ncnn")
+    parser.add_argument("--int8", type=Path, metavar="SIDECAR",
+                        help="int8 detector written by `applepheno bench` (used only if its mAP check passed)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--conf", type=float, default=0.25, help="detection confidence threshold")
     parser.add_argument("--mode", choices=["fast", "paper"], default="fast",
@@ -77,7 +79,12 @@ def run(args: argparse.Namespace) -> int:
         from applepheno.device.calibration import load_calibration
 
         calibration = load_calibration(args.calib)
-    detector = load_detector(args.model, backend=args.backend, threads=args.threads, conf_thres=args.conf)
+    if args.int8:
+        from applepheno.device.detect_int8 import load_int8_detector
+
+        detector = load_int8_detector(args.int8, threads=args.threads, conf_thres=args.conf)
+    else:
+        detector = load_detector(args.model, backend=args.backend, threads=args.threads, conf_thres=args.conf)
     opts = PipelineOptions(mode=args.mode, use_capture=not args.no_capture, calibration=calibration,
                            self_calibrate=args.self_calibrate,
                            measure=MeasureOptions(trunk_method=args.trunk_method, tree_depth=args.tree_depth))
