@@ -42,6 +42,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     p = sub.add_parser("verify", help="ncnn vs onnxruntime parity of an exported model; exit 1 on failure")
     p.add_argument("model", type=Path, help="export folder (or its sidecar .yaml)")
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--conf", type=float, default=0.25, help="confidence threshold of the fp16 box check")
     p.add_argument("--images", nargs="*", type=Path, default=None,
                    help="images for the image checks (default: simulator renders, else shared photos)")
     p.set_defaults(func=run_verify)
@@ -69,6 +70,6 @@ def run_ncnn(args: argparse.Namespace) -> int:
 def run_verify(args: argparse.Namespace) -> int:
     from applepheno.export.verify import verify_ncnn
 
-    report = verify_ncnn(args.model, images=args.images, threads=args.threads)
+    report = verify_ncnn(args.model, images=args.images, threads=args.threads, conf_thres=args.conf)
     print(report.table())
     return 0 if report.ok else 1
