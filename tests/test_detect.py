@@ -23,20 +23,23 @@ from applepheno.train.data import letterbox as train_letterbox
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
 APPLES = sorted((SHARED / "data" / "apples" / "images").glob("*.jpg"))
+SIM_IMAGES = sorted(REPO.glob("data/*/images/val/*.jpg"))[:10]  # simulator renders, where generated
+TRAINED = REPO / "models" / "yolov5s-apple.pt"
 IMGSZ = (320, 320)
 
 
 @pytest.fixture(scope="session")
 def model_dir(tmp_path_factory):
-    """A lively random YOLOv5s exported once with fp32 weights (so every backend runs fp32)."""
+    """The shipped checkpoint if there is one, else a lively random YOLOv5s; exported once in fp32."""
     out = tmp_path_factory.mktemp("det")
-    export_ncnn(lively_model(seed=0, imgsz=IMGSZ[0]), out, IMGSZ, fp16=False, stem="yolov5s")
+    weights = TRAINED if TRAINED.is_file() else lively_model(seed=0, imgsz=IMGSZ[0])
+    export_ncnn(weights, out, IMGSZ, fp16=False, stem="yolov5s")
     return out
 
 
 def _image_with_detections(model_dir, min_boxes=3):
     det = load_detector(model_dir, "onnxruntime", conf_thres=0.1)
-    for p in APPLES:
+    for p in SIM_IMAGES + APPLES:
         img = cv2.imread(str(p))
         if len(det(img)) >= min_boxes:
             return img
@@ -116,9 +119,10 @@ def test_three_backends_agree_within_a_pixel(model_dir):
     ref = results["onnxruntime"]
     assert len(ref) >= 3
     h, w = img.shape[:2]
+    names = read_spec(model_dir / "yolov5s.yaml").names
     for d in ref:
         x1, y1, x2, y2 = d.box
-        assert 0 <= x1 <= x2 <= w and 0 <= y1 <= y2 <= h and d.name == ["fruit", "graft", "trunk", "whole_tree"][d.cls]
+        assert 0 <= x1 <= x2 <= w and 0 <= y1 <= y2 <= h and d.name == names[d.cls]
     for backend in ("ncnn", "opencv"):
         other = results[backend]
         assert len(other) == len(ref), backend
@@ -129,17 +133,23 @@ def test_three_backends_agree_within_a_pixel(model_dir):
 
 def test_detector_maps_boxes_to_original_pixels(model_dir):
     """Detecting on a non-square photo equals detecting on its letterboxed input, then unletterboxing."""
-    photo = _image_with_detections(model_dir)
-    orig = cv2.resize(photo[:480], (800, 600), interpolation=cv2.INTER_LINEAR)  # 600 x 800, not square
-    det = load_detector(model_dir, "onnxruntime", conf_thres=0.1)
+    det = load_detector(model_dir, "onnxruntime", conf_thres=0.05)
+    for p in SIM_IMAGES + APPLES:
+        photo = cv2.imread(str(p))
+        # widen it with a plain border: not square, and not the network's aspect either
+        orig = cv2.copyMakeBorder(photo, 0, 0, 90, 30, cv2.BORDER_CONSTANT, value=(40, 90, 60))
+        direct = det(orig)
+        if direct:
+            break
+    assert direct, "the test network detects nothing"
     boxed, lb = letterbox(orig, IMGSZ)
-    assert lb.pad_y_px > 0 and lb.scale == 0.4
-    direct = det(orig)
+    assert (lb.pad_x_px > 0 or lb.pad_y_px > 0) and lb.scale < 1
     via = det(boxed)  # already network-sized: identity letterbox
-    assert len(direct) == len(via) >= 1
+    assert len(via) == len(direct)
     expect = lb.boxes_to_original(np.array([d.box for d in via]))
     assert np.allclose(np.array([d.box for d in direct]), expect, atol=1e-3)
-    assert all(0 <= d.box[1] <= d.box[3] <= 600 for d in direct)
+    h, w = orig.shape[:2]
+    assert all(0 <= d.box[0] <= d.box[2] <= w and 0 <= d.box[1] <= d.box[3] <= h for d in direct)
 
 
 def test_ncnn_threads_and_precision_follow_the_sidecar(model_dir):
