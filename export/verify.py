@@ -5,7 +5,7 @@ Checks (each a row of the printed table):
   fp32 heads, images          the same on letterboxed images (simulator renders if any, else real photos)
   fp16 boxes, images          fp16 weights + fp16 storage/arithmetic: every box after decode + NMS has a partner
                               of the same class with IoU > 0.9 in onnxruntime's fp32 result; a box whose score
-                              lies within `border` of the confidence threshold may appear on one side only
+                              or NMS overlap lies within `border` of its threshold may appear on one side only
 """
 
 from __future__ import annotations
@@ -92,17 +92,26 @@ def _peak(heads: list[np.ndarray]) -> float:
     return max(float(np.abs(h).max()) for h in heads)
 
 
-def _unmatched(dets, others, conf_thres: float, border: float) -> tuple[int, int]:
-    """(unmatched boxes, of which at the threshold border) of `dets` against `others`."""
+def _unmatched(dets, others, conf_thres: float, iou_thres: float, border: float) -> tuple[int, int]:
+    """(unmatched boxes, of which at a decision border) of `dets` against `others`.
+
+    A box may legitimately appear on one side only when a decision about it is a coin toss: its score is
+    within `border` of the confidence threshold, or its overlap with a neighbour it kept is within
+    `border` of the NMS IoU threshold (the other side suppressed it, or it suppressed the other's box).
+    """
     bad = border_only = 0
     for d in dets:
+        box = np.array(d.box)
         same = [o for o in others if o.cls == d.cls]
-        iou = box_iou_one(np.array(d.box), np.array([o.box for o in same])) if same else np.zeros(0)
-        if not (iou > IOU_MATCH).any():
-            if abs(d.score - conf_thres) <= border:
-                border_only += 1
-            else:
-                bad += 1
+        iou = box_iou_one(box, np.array([o.box for o in same])) if same else np.zeros(0)
+        if (iou > IOU_MATCH).any():
+            continue
+        mates = [o for o in dets if o is not d and o.cls == d.cls]
+        nms_iou = box_iou_one(box, np.array([o.box for o in mates])) if mates else np.zeros(0)
+        if abs(d.score - conf_thres) <= border or (np.abs(nms_iou - iou_thres) <= border).any():
+            border_only += 1
+        else:
+            bad += 1
     return bad, border_only
 
 
@@ -159,11 +168,11 @@ def verify_sidecar(sidecar: Path, images: list[Path] | None = None, n_random: in
         d16 = postprocess(heads16, spec, lb, conf_thres, iou_thres)
         n_ref, n16 = n_ref + len(d_ref), n16 + len(d16)
         for a, b in ((d16, d_ref), (d_ref, d16)):
-            u, ub = _unmatched(a, b, conf_thres, border)
+            u, ub = _unmatched(a, b, conf_thres, iou_thres, border)
             bad, border_n = bad + u, border_n + ub
     report.checks.append(Check(
         f"fp16 boxes, {len(frames)} images",
-        f"{n16} vs {n_ref} boxes, {bad} unmatched" + (f" (+{border_n} at thr)" if border_n else "")
+        f"{n16} vs {n_ref} boxes, {bad} unmatched" + (f" (+{border_n} at a threshold)" if border_n else "")
         + ("" if n_ref else " (no boxes: weak check)"),
         f"IoU>{IOU_MATCH}, same class", bad == 0))
     report.checks.append(Check("fp16 heads (info)", f"max abs diff {head16:.2e}", "-", True))

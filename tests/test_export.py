@@ -227,6 +227,17 @@ def test_fp16_gives_the_same_boxes_after_nms(yolo):
     assert report.ok, report.table()
 
 
+def test_fp16_check_catches_damaged_fp16_weights(yolo, tmp_path):
+    for f in yolo["dir"].iterdir():
+        (tmp_path / f.name).write_bytes(f.read_bytes())
+    data = bytearray((tmp_path / "yolov5s.bin").read_bytes())
+    data[4:3000] = bytes(2996)  # the stem convolution's fp16 weights, after the storage flag
+    (tmp_path / "yolov5s.bin").write_bytes(bytes(data))
+    report = verify_sidecar(tmp_path / "yolov5s.yaml", images=yolo["images"], conf_thres=0.1, n_random=1)
+    checks = {c.name.split(",")[0]: c.ok for c in report.checks}
+    assert checks["fp32 heads"] and not checks["fp16 boxes"] and not report.ok
+
+
 def test_onnx_metadata_and_sidecar_describe_the_model(yolo):
     info = info_from_onnx(yolo["dir"] / "yolov5s.onnx")
     spec = read_spec(yolo["sidecar"])
