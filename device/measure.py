@@ -42,7 +42,10 @@ class MeasureOptions:
     graft_to_trunk_ratio: float = GRAFT_TO_TRUNK_RATIO
     stem_depth: bool = True  # trunk and graft at the median depth of all stem matches (not one box's own)
     trunk_height_mm: float = 100.0  # where the trunk diameter is read: this far above the graft (section 2.1)
-    edges: bool = True  # read stem widths from the silhouette edges when the pipeline provides them
+    edges: bool = True  # read the trunk's width from its silhouette edges when the pipeline provides them
+    graft_edges: bool = False  # the union's width from edges too (on simulator pairs the box is better)
+    # trunk / graft outside this is a misread trunk (the paper: graft ~ 2.18 x trunk, i.e. 1.75-2.7 allowed)
+    trunk_graft_ratio_range: tuple[float, float] = (0.37, 0.57)
     fruit_depth: str = "canopy"  # or "own" (the paper: each fruit its own match, else the nearest object's)
     canopy_halfdepth_mm: float = 800.0  # fruit this far in front of / behind the stem are mismatches
     fruit_neighbours: int = 4
@@ -290,7 +293,7 @@ def measure_graft(grafts: list[ObjectDepth], objects: list[ObjectDepth], cam: In
         return Value(None, MISSING, detail={"reason": "no depth for the graft or any other object"})
     cx, cy = graft.center
     d_px, method = graft.width, "box width"
-    if opts.edges and edges is not None and edges.graft_width_px is not None:
+    if opts.graft_edges and edges is not None and edges.graft_width_px is not None:
         d_px, method = edges.graft_width_px * math.cos(math.radians(incl or 0.0)), "silhouette edges"
     ratio = _width_mm(cx, cy, d_px, 1.0, cam)
     d_mm = _centre_depth(depth, ratio, opts.surface_to_centre) * ratio
@@ -427,6 +430,11 @@ def measure_tree(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptio
     trunk, incl = measure_trunk(trunks, objects, cam, opts, edges)
     graft = measure_graft(grafts, objects, cam, opts, edges, incl)
     ratio = opts.graft_to_trunk_ratio
+    lo, hi = opts.trunk_graft_ratio_range
+    if trunk.value_mm is not None and graft.value_mm is not None and not lo <= trunk.value_mm / graft.value_mm <= hi:
+        # A trunk as wide as its graft union (or a sliver of it) was misread; section 2.7's rule stands in.
+        trunk = Value(graft.value_mm / ratio, f"fallback:graft/{ratio} (trunk read {trunk.value_mm:.0f} mm)",
+                      graft.depth_mm, graft.depth_source)
     if trunk.value_mm is None and graft.value_mm is not None:
         trunk = Value(graft.value_mm / ratio, f"fallback:graft/{ratio}", graft.depth_mm, graft.depth_source)
     if graft.value_mm is None and trunk.value_mm is not None:
