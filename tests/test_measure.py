@@ -171,3 +171,16 @@ def test_neighbouring_trees_parts_are_not_measured():
     ph = measure_tree(objects, CAM)
     assert ph.trunk_diameter.value_mm == pytest.approx(30.0, rel=0.02)
     assert ph.fruits == []
+
+
+def test_trunk_as_wide_as_its_graft_falls_back_to_the_ratio():
+    depth = 2500.0
+    graft = sphere_box((0.0, 1000.0, depth), 66.0, 50.0)
+    # a trunk box that is really the union's flare: 60 mm against a 66 mm union
+    trunk = leaning_section_box((0.0, 900.0, depth), 100.0, 60.0, 0.0)
+    ph = measure_tree([obj(0, "graft", graft, depth - 33.0), obj(1, "trunk", trunk, depth - 30.0)], CAM)
+    assert ph.trunk_diameter.flag.startswith("fallback:graft/2.18")
+    assert ph.trunk_diameter.value_mm == pytest.approx(ph.ground_diameter.value_mm / 2.18)
+    plausible = leaning_section_box((0.0, 900.0, depth), 60.0, 30.0, 0.0)
+    ph = measure_tree([obj(0, "graft", graft, depth - 33.0), obj(1, "trunk", plausible, depth - 15.0)], CAM)
+    assert ph.trunk_diameter.flag == "measured"
