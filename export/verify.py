@@ -180,8 +180,18 @@ def verify_sidecar(sidecar: Path, images: list[Path] | None = None, n_random: in
 
 
 def verify_ncnn(model_dir: str | Path, **kwargs) -> VerifyReport:
-    """Verify the export in `model_dir` (a folder with one sidecar, or the sidecar / a model file)."""
-    return verify_sidecar(find_sidecar(model_dir), **kwargs)
+    """Verify the export in `model_dir` (a folder, or the sidecar / a model file).
+
+    A folder holding several exports (models/ may ship more than one) is verified on its newest sidecar
+    with NCNN files: the one `applepheno export ncnn --out DIR` has just written.
+    """
+    path = Path(model_dir)
+    if path.is_dir():
+        sidecars = [q for q in path.glob("*.yaml") if "ncnn_param" in q.read_text(errors="ignore")
+                    and "applepheno-detector/1" in q.read_text(errors="ignore")]
+        if len(sidecars) > 1:
+            return verify_sidecar(max(sidecars, key=lambda q: q.stat().st_mtime), **kwargs)
+    return verify_sidecar(find_sidecar(path), **kwargs)
 
 
 def main(argv: list[str] | None = None) -> int:
