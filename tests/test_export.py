@@ -46,14 +46,7 @@ def yolo(tmp_path_factory):
 
 
 def ncnn_heads(param, bin_path, x, blobs=("images", *HEADS), plain=True):
-    net = ncnn.Net()
-    o = net.opt
-    o.num_threads = 2
-    o.use_fp16_storage = o.use_fp16_packed = o.use_fp16_arithmetic = False
-    if plain:
-        o.use_winograd_convolution = o.use_sgemm_convolution = o.use_packing_layout = False
-    assert net.load_param(str(param)) == 0
-    assert net.load_model(str(bin_path)) == 0
+    net = _net(str(param), str(bin_path), plain)
     ex = net.create_extractor()
     ex.input(blobs[0], ncnn.Mat(np.ascontiguousarray(x)))
     outs = []
@@ -62,6 +55,19 @@ def ncnn_heads(param, bin_path, x, blobs=("images", *HEADS), plain=True):
         assert ret == 0, b
         outs.append(np.array(m))
     return outs
+
+
+@functools.cache
+def _net(param: str, bin_path: str, plain: bool):
+    net = ncnn.Net()
+    o = net.opt
+    o.num_threads = 2
+    o.use_fp16_storage = o.use_fp16_packed = o.use_fp16_arithmetic = False
+    if plain:
+        o.use_winograd_convolution = o.use_sgemm_convolution = o.use_packing_layout = False
+    assert net.load_param(param) == 0
+    assert net.load_model(bin_path) == 0
+    return net
 
 
 @functools.cache
