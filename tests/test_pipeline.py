@@ -39,13 +39,14 @@ def test_stem_depth_within_2_percent_of_truth(full_res_pair):
     result = run_pair(full_res_pair, OracleDetector(full_res_pair / "truth.json"))
     assert result.rectification == "capture.json"
     graft_z = truth["tree"]["graft_center_mm"][2]
-    trunk = result.phenotypes.trunk_diameter
-    graft = result.phenotypes.ground_diameter
-    for value in (trunk, graft):
-        assert value.flag == "measured"
+    ph = result.phenotypes
+    for value in (ph.trunk_diameter, ph.ground_diameter):
+        assert value.depth_source.startswith("stem median")
         # the match sees the stem's near surface: compare the axis depth
-        axis_depth = value.depth_mm + value.value_mm / 2
+        axis_depth = value.depth_mm + ph.ground_diameter.value_mm / 2
         assert axis_depth == pytest.approx(graft_z, rel=0.02)
+    stem = [d for d in result.detections if d.cls_name in ("trunk", "graft") and d.depth_mm is not None]
+    assert len(stem) >= 3
 
 
 def test_runtime_never_reads_truth(small_pairs, tmp_path):

@@ -1,0 +1,17 @@
+format: applepheno-detector/1
+names: [fruit, graft, trunk, whole_tree]
+input_size: [640, 640]
+strides: [8, 16, 32]
+anchors:
+- [10, 13, 16, 30, 33, 23]
+- [30, 61, 62, 45, 59, 119]
+- [116, 90, 156, 198, 373, 326]
+preprocess:
+  channel_order: RGB
+  scale: 0.00392156862745098
+  letterbox_color: [114, 114, 114]
+input_blob: images
+output_blobs: [head_p3, head_p4, head_p5]
+output_layout: raw_conv
+files: {onnx: yolov5n-apple.onnx, ncnn_param: yolov5n-apple.param, ncnn_bin: yolov5n-apple.bin, ncnn_bin_fp32: yolov5n-apple.fp32.bin,
+  ncnn_bin_fp16: yolov5n-apple.bin}
