@@ -18,12 +18,7 @@ from applepheno.train.toydata import make_toy_dataset
 FAST = ["--imgsz", "64", "--variant", "n", "--workers", "0", "--batch", "2", "--no-cache"]
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def epochs_in(results_csv: Path) -> list[int]:

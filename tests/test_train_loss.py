@@ -13,13 +13,7 @@ from applepheno.train.train import DEFAULT_HYP, load_hyp, make_optimizer
 IMGSZ = 256
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    # small convolutions run faster on one thread, and far faster when the two cores are shared
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def assigned(level_targets):

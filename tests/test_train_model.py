@@ -11,13 +11,7 @@ from applepheno.train.postprocess import decode, non_max_suppression
 NAMES = ["fruit", "graft", "trunk", "whole_tree"]
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    # small convolutions run faster on one thread, and far faster when the two cores are shared
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

@@ -13,13 +13,7 @@ from applepheno.train.val import evaluate, make_loader
 IMGSZ = 128
 
 
-@pytest.fixture(autouse=True)
-def one_torch_thread():
-    # tiny convolutions run faster on one thread, and far faster when the two cores are shared
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def test_overfit_two_images(tmp_path):
