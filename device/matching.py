@@ -44,11 +44,11 @@ REASONS = ("template too small", "textureless", "out of range", "low score", "am
 # Template crops that keep a detection on its object. A trunk or graft box is the trunk plus background at
 # its sides (often better textured than bark: on simulator pairs it pulled trunk disparity 0.65 px low,
 # ~13 % of depth, and the centre half of the width removed that); a whole-tree box is mostly background,
-# its centre mostly the tree's own trunk and canopy. Fruit boxes are small, and cropping them costs more
-# texture than it removes background.
+# its centre mostly the tree's own trunk and canopy. A fruit box's corners are background: its inscribed
+# square is matched (the pipeline's accuracy runs used these values).
 CLASS_OPTIONS: dict[str, dict] = {
-    "fruit": {},
-    "graft": {"center_frac": (0.5, 1.0)},
+    "fruit": {"center_frac": (0.7, 0.7)},
+    "graft": {"center_frac": (0.5, 0.8)},
     "trunk": {"center_frac": (0.5, 1.0)},
     "whole_tree": {"center_frac": (0.2, 0.5)},
 }

@@ -13,7 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from applepheno.device.matching import MatchResult, disparity_range_px, match_box
+from applepheno.device.matching import CLASS_OPTIONS, MatchResult, disparity_range_px, match_box
 from applepheno.device.measure import (
     MeasureOptions,
     ObjectDepth,
@@ -45,11 +45,6 @@ class PipelineOptions:
     measure: MeasureOptions = field(default_factory=MeasureOptions)
     calibration: object | None = None  # applepheno.device.calibration.Calibration
     self_calibrate: bool = False
-
-
-# Template shapes per class: a box holds background at other depths around a round or thin object;
-# only its core is matched (the stem's central half in width, a fruit's inscribed square).
-CLASS_TEMPLATE_FRACTION = {"trunk": (0.5, 1.0), "graft": (0.5, 0.8), "fruit": (0.7, 0.7)}
 
 
 @dataclass
@@ -242,9 +237,9 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     for det in detections:
         x1, y1, x2, y2 = det.box
         (mx1, my1), (mx2, my2) = cam.to_main_px([[x1, y1], [x2, y2]])
-        extra = {"center_frac": CLASS_TEMPLATE_FRACTION[det.name]} if det.name in CLASS_TEMPLATE_FRACTION else {}
+        # a box holds background at other depths around a round or thin object: match only its core
         m = match_box(vp.main, vp.ultrawide, det.box, baseline_dir=cam.baseline_dir,
-                      min_disp_px=d_min, max_disp_px=d_max, **extra)
+                      min_disp_px=d_min, max_disp_px=d_max, **CLASS_OPTIONS.get(det.name, {}))
         depth = None
         if m.ok and m.disparity_px is not None:
             # The calibration's offset is in the virtual pixels of its own working focal; scale it here.
