@@ -15,9 +15,9 @@ from pathlib import Path
 
 import yaml
 
+from applepheno.device.detect import SIDECAR_FORMAT  # one format, owned by its reader
 from applepheno.errors import UserError
 
-SIDECAR_FORMAT = "applepheno-detector/1"
 INPUT_BLOB = "images"
 OUTPUT_BLOBS = ("head_p3", "head_p4", "head_p5")
 DEFAULT_OPSET = 13
@@ -71,27 +71,6 @@ def write_sidecar(path: str | Path, info: ModelInfo, files: dict[str, str]) -> P
     tmp.write_text(text)
     tmp.replace(path)
     return path
-
-
-def read_sidecar(path: str | Path) -> dict:
-    """Parse and sanity-check a sidecar; any defect is a UserError naming the file."""
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(f"{path}: model sidecar not found")
-    try:
-        meta = yaml.safe_load(path.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise UserError(f"{path}: not valid YAML ({exc.__class__.__name__})") from exc
-    if not isinstance(meta, dict) or meta.get("format") != SIDECAR_FORMAT:
-        raise UserError(f"{path}: not an {SIDECAR_FORMAT} sidecar")
-    for key in ("names", "input_size", "strides", "anchors", "input_blob", "output_blobs", "files"):
-        if key not in meta:
-            raise UserError(f"{path}: sidecar lacks '{key}'")
-    if meta.get("output_layout", "raw_conv") != "raw_conv":
-        raise UserError(f"{path}: output_layout {meta['output_layout']!r} is not raw_conv")
-    if not (len(meta["strides"]) == len(meta["anchors"]) == len(meta["output_blobs"])):
-        raise UserError(f"{path}: strides, anchors and output_blobs differ in length")
-    return meta
 
 
 def load_model(checkpoint_or_model):
