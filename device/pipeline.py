@@ -52,7 +52,6 @@ class Detected:
     cls_name: str
     score: float
     box_main: tuple[float, float, float, float]
-    box_virtual: tuple[float, float, float, float]
     match: MatchResult | None = None
     depth_mm: float | None = None
 
@@ -245,7 +244,7 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
             # The calibration's offset is in the virtual pixels of its own working focal; scale it here.
             disp = m.disparity_px - offset_px
             depth = cam.focal_px * baseline / disp if disp > 0 else None
-        detected.append(Detected(det.name, det.score, (mx1, my1, mx2, my2), det.box, m, depth))
+        detected.append(Detected(det.name, det.score, (mx1, my1, mx2, my2), m, depth))
     consistent, why = pair_consistency(detected)
     if not consistent:
         for d in detected:
