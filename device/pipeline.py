@@ -208,6 +208,7 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
 
     rotation, distortion, rect = _rectification(pair, opts)
     vp = _virtual_pair(pair, main_img, uw_img, main_dec, uw_dec, rotation, distortion, opts)
+    calib_flag = None
     if opts.self_calibrate:
         from applepheno.device import calibration
 
@@ -219,6 +220,8 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
             distortion = est.uw_distortion_opencv or distortion
             vp = _virtual_pair(pair, main_img, uw_img, main_dec, uw_dec, rotation, distortion, opts)
         else:
+            # no correction at all is better than one fitted to a featureless or mismatched pair
+            calib_flag = f"self-calibration refused ({est.reason}); measured with {rect}"
             rect += f" (self-calibration refused: {est.reason})"
     t2 = time.perf_counter()
     timings["virtual_focal"] = (t2 - t1) * 1000
@@ -264,7 +267,7 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     timings["measure"] = (t5 - t4) * 1000
     timings["total"] = (t5 - t0) * 1000
 
-    flags = []
+    flags = [calib_flag] if calib_flag else []
     if not detected:
         flags.append("no detections")
     elif not consistent:

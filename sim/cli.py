@@ -38,6 +38,14 @@ def _knobs(args: argparse.Namespace) -> Knobs:
         ideal = Knobs.ideal()
         ideal.distance_range_mm = k.distance_range_mm
         k = ideal
+    if getattr(args, "pitch_deg", None) is not None:
+        if not -30.0 <= args.pitch_deg <= 30.0:
+            raise UserError(f"--pitch-deg: must be within +-30, got {args.pitch_deg}")
+        k.pitch_deg = args.pitch_deg
+    if getattr(args, "unit_seed", None) is not None:
+        from applepheno.sim.scene import unit_knobs
+
+        k = unit_knobs(k, args.unit_seed)
     return k
 
 
@@ -69,6 +77,19 @@ def cmd_pairs(args: argparse.Namespace) -> int:
             bar.update()
     bar.close()
     print(f"wrote {len(jobs)} pairs to {out}")
+    return 0
+
+
+def cmd_calibration_scene(args: argparse.Namespace) -> int:
+    from applepheno.sim.calibration_scene import make_calibration_capture
+
+    profile = load_profile(args.phone)
+    if not 100.0 <= args.distance_m <= 20000.0:
+        raise UserError(f"--distance-m: must be within 100-20000 m, got {args.distance_m}")
+    out = make_calibration_capture(profile, args.seed, Path(args.out), args.scale, _knobs(args),
+                                   capture_json=args.capture_json, sensor_orientation=args.sensor_orientation,
+                                   distance_m=args.distance_m)
+    print(f"wrote a far-scene calibration capture of unit {args.unit_seed} to {out}")
     return 0
 
 
@@ -112,8 +133,30 @@ def register(parser: argparse.ArgumentParser) -> None:
                    help="camera-to-tree distance range in m (default 2 3.5)")
     p.add_argument("--ideal", action="store_true",
                    help="no realism knobs: pinhole, aligned, level, no motion, no noise")
+    p.add_argument("--unit-seed", type=int, default=None, metavar="U",
+                   help="one phone unit: the module rotation and ultra-wide distortion are drawn once from U and "
+                        "shared by every pair (and by `sim calibration-scene --unit-seed U`)")
+    p.add_argument("--pitch-deg", type=float, default=None,
+                   help="the phone's exact pitch in degrees (up positive) instead of aiming at the tree top")
     p.add_argument("--workers", type=int, default=1)
     p.set_defaults(func=cmd_pairs)
+
+    c = sub.add_parser("calibration-scene",
+                       help="a far-scene capture of one phone unit (a valley from a lookout) for `calibrate`")
+    c.add_argument("--phone", default="realme-gt-neo2", help="phone profile name or YAML path")
+    c.add_argument("--unit-seed", type=int, required=True, metavar="U",
+                   help="the phone unit (as in `sim pairs --unit-seed U`)")
+    c.add_argument("--seed", type=int, default=0, help="the landscape and light")
+    c.add_argument("--out", required=True, help="output folder (main.jpg, ultrawide.jpg, truth.json)")
+    c.add_argument("--scale", type=_positive_float, default=1.0, help="linear resolution factor")
+    c.add_argument("--distance-m", type=float, default=1200.0, help="distance of the far slope (default 1200)")
+    c.add_argument("--misalign-deg", type=float, default=None,
+                   help="max module rotation per axis the unit is drawn from, degrees (default 0.3)")
+    c.add_argument("--capture-json", action="store_true",
+                   help="also write capture.json (calibration is meant for phones without it)")
+    c.add_argument("--sensor-orientation", action="store_true",
+                   help="store landscape sensor pixels with EXIF Orientation 6, as phones do")
+    c.set_defaults(func=cmd_calibration_scene, distance=None, ideal=False, pitch_deg=None)
 
     d = sub.add_parser("dataset", help="labelled training images (Ultralytics YOLO format)")
     d.add_argument("--images", type=int, default=300)

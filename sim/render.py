@@ -137,6 +137,7 @@ def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_dep
         lt.sun_dir, np.array([0.0, -1.0, 0.0]), lt.sun, lt.ambient, lt.tint, lt.sunny)))
     shadow_map, shadow_geo = _shadow_map(scene)
     tint = np.asarray(lt.tint, np.float32) * 255.0
+    ts = scene.texel_scale
     for y0 in range(0, cam.height_px, STRIP_ROWS):
         y1 = min(cam.height_px, y0 + STRIP_ROWS)
         xs, ys = _ray_grid(cam, 0, w, y0, y1)
@@ -164,8 +165,8 @@ def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_dep
         hx = cx + th * dx
         hh = gy - (cy + th * dy)  # height above ground
         # Its top: one bump per far tree crown plus irregular foliage.
-        wave = scene.hedge_top_mm * (0.9 + 0.1 * np.abs(np.cos(hx * (math.pi / 1500.0)))) \
-            + 120.0 * tx.sample("hills", hx, np.zeros_like(hx), texel_mm=3.0)
+        wave = scene.hedge_top_mm * (0.9 + 0.1 * np.abs(np.cos(hx * (math.pi / (1500.0 * ts))))) \
+            + 120.0 * ts * tx.sample("hills", hx, np.zeros_like(hx), texel_mm=3.0 * ts)
         hedge = (dz > 1e-6) & (hh >= 0) & (hh < wave)
 
         # Ground plane Y = gy, textured in ground coordinates (x along the row, z across).
@@ -174,14 +175,26 @@ def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_dep
         hedge &= ~ground
 
         if hedge.any():
-            f = tx.sample("foliage", hx, hh, texel_mm=9.0)
-            f2 = tx.sample("speckle", hx, hh, texel_mm=6.0)
-            low = np.clip(1.0 - hh / 700.0, 0.0, 1.0)  # trunks and shade at the bottom of far rows
-            v = (0.55 + 0.16 * f + 0.1 * f2) * (1.0 - 0.45 * low) * (0.55 + 0.45 * ground_light)
-            base = np.array([0.17, 0.29, 0.10], np.float32)
-            haze = np.array(lt.sky_horizon, np.float32)
-            for k in range(3):
-                np.copyto(rgb[..., k], 0.85 * base[k] * v + 0.15 * haze[k], where=hedge)
+            f = tx.sample("foliage", hx, hh, texel_mm=9.0 * ts)
+            f2 = tx.sample("speckle", hx, hh, texel_mm=6.0 * ts)
+            low = np.clip(1.0 - hh / (700.0 * ts), 0.0, 1.0)  # trunks and shade at the bottom of far rows
+            if scene.landscape:
+                # Fields, woods and rocks on a far slope: more contrast, and tiles mixed at incommensurate
+                # scales so no pattern repeats within the view (repeats defeat feature matching).
+                f3 = tx.sample("hills", hx, hh, texel_mm=9.0 * ts * 6.18)
+                f4 = tx.sample("bark_fine", hx, hh, texel_mm=9.0 * ts * 0.414)
+                v = np.clip(0.6 + 0.25 * f + 0.15 * f2 + 0.1 * f4, 0.05, 1.5) * (0.55 + 0.45 * ground_light)
+                field = np.clip(0.5 + 0.9 * f3, 0.0, 1.0)  # woods (dark green) to fields (straw)
+                woods, fields = (0.16, 0.3, 0.1), (0.55, 0.5, 0.32)
+                for k in range(3):
+                    col = (woods[k] + (fields[k] - woods[k]) * field) * v
+                    np.copyto(rgb[..., k], 0.85 * col + 0.15 * lt.sky_horizon[k], where=hedge)
+            else:
+                v = (0.55 + 0.16 * f + 0.1 * f2) * (1.0 - 0.45 * low) * (0.55 + 0.45 * ground_light)
+                base = np.array([0.17, 0.29, 0.10], np.float32)
+                haze = np.array(lt.sky_horizon, np.float32)
+                for k in range(3):
+                    np.copyto(rgb[..., k], 0.85 * base[k] * v + 0.15 * haze[k], where=hedge)
             np.copyto(depth, th, where=hedge)
 
         if ground.any():
@@ -251,10 +264,11 @@ def _ground_color(scene: Scene, gx: np.ndarray, gz: np.ndarray, footprint_mm: np
     # Distance across the row to the nearest row line.
     rel = gz - scene.row_z_mm
     across = np.abs(rel - ROW_SPACING_MM * np.round(rel / ROW_SPACING_MM))
-    edge = tx.sample("grass", gx, gz, texel_mm=30.0)
+    ts = scene.texel_scale
+    edge = tx.sample("grass", gx, gz, texel_mm=30.0 * ts)
     soil_w = np.clip((scene.soil_half_width_mm + 120.0 * edge - across) / 120.0, 0.0, 1.0)
-    patch = tx.sample("grass", gx, gz, texel_mm=6.0)
-    soil_n = tx.sample("soil", gx, gz, texel_mm=9.0)
+    patch = tx.sample("grass", gx, gz, texel_mm=6.0 * ts)
+    soil_n = tx.sample("soil", gx, gz, texel_mm=9.0 * ts)
     x0, z0, cell = geo
     sh = cv2.remap(shadow_map, ((gx - x0) / cell).astype(np.float32), ((gz - z0) / cell).astype(np.float32),
                    cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)

@@ -10,7 +10,7 @@ Every random choice is drawn from the one np.random.Generator passed in, in a fi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -142,6 +142,11 @@ class Knobs:
     fruit_motion_mm: float = 1.5  # max displacement between exposures
     leaf_motion_mm: float = 4.0
     aim_to_fit: bool = True  # tilt the phone up just enough to fit the tree top in the main view
+    # A phone unit: its module rotation and ultra-wide distortion are the same in every photo it takes
+    # (unit_knobs() draws them); None draws them per pair.
+    unit_misalign_deg: tuple[float, float, float] | None = None
+    unit_distortion_android: tuple[float, float, float, float, float] | None = None
+    pitch_deg: float | None = None  # the phone's exact pitch (posture studies) instead of aim + tripod error
 
     @staticmethod
     def ideal() -> Knobs:
@@ -188,6 +193,8 @@ class Scene:
     objects: list[tuple[str, int, int]] = field(default_factory=list)  # obj_id -> (kind, tree, index)
     extra_fruits: list[Fruit] = field(default_factory=list)  # test objects that belong to no tree
     cultivar: str = "red"  # fruit colour style of the block (FRUIT_STYLES)
+    texel_scale: float = 1.0  # background texture scale: a landscape km away needs texels metres wide
+    landscape: bool = False  # the hedge is a far slope of fields and woods (calibration captures)
 
     def all_fruits(self) -> list[Fruit]:
         return [f for t in self.trees for f in t.fruits] + self.extra_fruits
@@ -449,6 +456,17 @@ def fit_distance_and_tilt(tree_height_mm: float, camera_height_mm: float, distan
     return d, math.degrees(tilt), math.degrees(slack)
 
 
+def unit_knobs(knobs: Knobs, unit_seed: int) -> Knobs:
+    """`knobs` for the phone unit `unit_seed`: one module rotation (uniform within +-misalign_max_deg per
+    axis) and one ultra-wide distortion, the same for every pair and calibration capture of that unit."""
+    rng = np.random.default_rng([int(unit_seed), 0x0417])
+    mis = tuple(float(v) for v in rng.uniform(-knobs.misalign_max_deg, knobs.misalign_max_deg, 3))
+    k = knobs.uw_distortion
+    kappa = (float(k * rng.uniform(0.02, 0.05)), float(k * rng.uniform(-0.004, 0.008)), 0.0,
+             float(k * rng.uniform(-3e-4, 3e-4)), float(k * rng.uniform(-3e-4, 3e-4)))
+    return replace(knobs, unit_misalign_deg=mis, unit_distortion_android=kappa)
+
+
 def make_rig(rng: np.random.Generator, knobs: Knobs, tree_height_mm: float, distance_mm: float | None,
              vfov_half_deg: float) -> Rig:
     cam_h = float(rng.uniform(1000.0, 1500.0))
@@ -467,6 +485,13 @@ def make_rig(rng: np.random.Generator, knobs: Knobs, tree_height_mm: float, dist
     k = knobs.uw_distortion
     kappa = (float(k * rng.uniform(0.02, 0.05)), float(k * rng.uniform(-0.004, 0.008)), 0.0,
              float(k * rng.uniform(-3e-4, 3e-4)), float(k * rng.uniform(-3e-4, 3e-4)))
+    # the per-pair draws above still happen, so a unit or a fixed pitch changes nothing else in the scene
+    if knobs.unit_misalign_deg is not None:
+        mis = tuple(float(v) for v in knobs.unit_misalign_deg)
+    if knobs.unit_distortion_android is not None:
+        kappa = tuple(float(v) for v in knobs.unit_distortion_android)
+    if knobs.pitch_deg is not None:
+        pitch = float(knobs.pitch_deg)
     day = int(rng.integers(0, 60))
     secs = int(rng.integers(8 * 3600, 18 * 3600))
     month, dom = (6, 15 + day) if day < 16 else (7 if day < 47 else 8, (day - 16) % 31 + 1)

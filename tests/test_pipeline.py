@@ -126,6 +126,35 @@ def test_mismatched_pair_is_flagged(small_pairs, tmp_path):
     assert result.phenotypes.trunk_diameter.flag == "missing"
 
 
+def test_refused_self_calibration_falls_back_with_a_flag(small_pairs, tmp_path):
+    """A mismatched pair (no capture.json) and a featureless one: self-calibration refuses, and the pair is
+    measured with the profile's nominal geometry, which the flags and the rectification field say."""
+    from PIL import Image
+
+    from applepheno.device.pipeline import PipelineOptions
+
+    good = sorted(small_pairs.glob("tree_*"))
+    mismatched = tmp_path / "mismatched"
+    mismatched.mkdir()
+    shutil.copy(good[0] / "main.jpg", mismatched / "main.jpg")
+    shutil.copy(good[1] / "ultrawide.jpg", mismatched / "ultrawide.jpg")
+    featureless = tmp_path / "featureless"
+    featureless.mkdir()
+    for name in ("main.jpg", "ultrawide.jpg"):
+        with Image.open(good[0] / name) as im:  # keep the size and the EXIF, lose the texture
+            Image.new("RGB", im.size, (120, 140, 110)).save(featureless / name, exif=im.info["exif"])
+    opts = PipelineOptions(self_calibrate=True)
+    for folder, why in ((mismatched, ("mismatched pair", "too few feature matches")),
+                        (featureless, ("too little texture",))):
+        result = run_pair(folder, OracleDetector(good[0] / "truth.json"), opts)
+        flag = [f for f in result.flags if f.startswith("self-calibration refused")]
+        assert len(flag) == 1, result.flags
+        assert any(w in flag[0] for w in why), flag[0]
+        assert "nominal profile geometry" in flag[0]
+        assert result.rectification.startswith("none (nominal profile geometry)")
+        assert "self-calibration refused" in result.rectification
+
+
 def test_no_detections_is_flagged(small_pairs):
     pair = next(small_pairs.glob("tree_*"))
     result = run_pair(pair, lambda image: [])

@@ -28,6 +28,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     a("--cos-lr", action="store_true", default=None, help="cosine lr decay instead of linear")
     a("--device", help="'' (CUDA if present, else CPU), cpu, 0, cuda:1")
     a("--workers", type=int, help="data loader processes (default 2)")
+    a("--amp", choices=["auto", "fp16", "bf16", "off"],
+      help="mixed precision (default auto: fp16 on CUDA, bf16 on a CPU with native bf16, else fp32)")
     a("--threads", type=int, help="torch CPU threads (default: torch's choice; 1 is faster on a busy shared CPU)")
     a("--no-cache", dest="cache", action="store_false", default=None, help="do not keep images in RAM")
     a("--project", help="parent folder of runs (default runs/train)")
@@ -57,11 +59,11 @@ def run(args: argparse.Namespace) -> int:
     from applepheno.train.data import find_data_yaml
 
     keys = ("epochs", "imgsz", "batch", "variant", "model_yaml", "hyp", "cos_lr", "device", "workers", "threads",
-            "cache", "project", "name", "exist_ok", "seed", "weights")
+            "cache", "project", "name", "exist_ok", "seed", "weights", "amp")
     given = {k: getattr(args, k) for k in keys}
     hyp_set = parse_hyp_set(args.hyp_set)
     if args.resume:
-        overrides = {k: given[k] for k in ("epochs", "device", "workers", "threads")}
+        overrides = {k: given[k] for k in ("epochs", "device", "workers", "threads", "amp")}
         cfg = T.config_for_resume(args.resume, overrides)
         T.train(cfg, resume=args.resume)
         return 0
