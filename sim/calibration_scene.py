@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from applepheno.device.profiles import PhoneProfile
+from applepheno.sim import sensor
 from applepheno.sim.cameras import make_cameras, misalignment
 from applepheno.sim.pairs import RenderedPair, pair_scene, write_pair
-from applepheno.sim import sensor
 from applepheno.sim.render import render
 from applepheno.sim.scene import Knobs, Scene
 

@@ -315,9 +315,10 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
     last_opt_step = start_epoch * nb - 1
     bad_batches = 0
     if main_proc:
+        precision = f"{str(amp_dtype).replace('torch.', '')} autocast" if use_amp else "fp32"
         print(f"{len(train_ds)} train / {len(data.val)} val images, imgsz {cfg.imgsz}, batch {batch} x {world} "
               f"(accumulate {accumulate} -> nominal {nbs}), {cfg.epochs} epochs, device {device}, "
-              f"{str(amp_dtype).replace('torch.', '') + ' autocast' if use_amp else 'fp32'}, {'cosine' if cfg.cos_lr else 'linear'} lr, {nl} levels")
+              f"{precision}, {'cosine' if cfg.cos_lr else 'linear'} lr, {nl} levels")
         if start_epoch >= cfg.epochs:
             print(f"nothing to do: {cfg.epochs} epochs already done")
 
