@@ -79,3 +79,40 @@ def test_killed_run_resumes_without_gaps_or_repeats(tmp_path):
     assert main(["train", "--resume", str(run / "weights" / "last.pt")]) == 0
     assert epochs_in(run / "results.csv") == list(range(8))
     assert torch.load(run / "weights" / "last.pt", weights_only=True)["epoch"] == 7
+
+
+def test_mixed_precision_choice():
+    from applepheno.errors import UserError
+    from applepheno.train.train import autocast_dtype, cpu_has_native_bf16
+
+    cpu = torch.device("cpu")
+    assert autocast_dtype("off", cpu) is None
+    assert autocast_dtype("bf16", cpu) is torch.bfloat16
+    # auto on a CPU: bf16 only where the CPU computes it natively, else plain fp32 (emulated bf16 is slower)
+    assert autocast_dtype("auto", cpu) is (torch.bfloat16 if cpu_has_native_bf16() else None)
+    assert autocast_dtype("auto", torch.device("cuda", 0)) is torch.float16
+    with pytest.raises(UserError, match="needs CUDA"):
+        autocast_dtype("fp16", cpu)
+    with pytest.raises(UserError, match="expected auto"):
+        autocast_dtype("fp8", cpu)
+
+
+def test_bf16_channels_last_step_matches_fp32_closely():
+    """The CPU fast path (bf16 autocast, channels-last) computes the same loss as plain fp32, to bf16 precision."""
+    from applepheno.train.loss import YoloLoss
+    from applepheno.train.model import Model
+    from applepheno.train.train import DEFAULT_HYP, load_hyp
+
+    torch.manual_seed(0)
+    model = Model(None, nc=4, variant="n", verbose=False).eval()
+    hyp = load_hyp(str(DEFAULT_HYP), {})
+    loss_fn = YoloLoss(model.anchors_grid, 4, hyp, 128)
+    x = torch.rand(2, 3, 128, 128)
+    targets = torch.tensor([[0, 0, 0.5, 0.5, 0.2, 0.3], [1, 2, 0.3, 0.6, 0.1, 0.5]])
+    with torch.no_grad():
+        ref, _ = loss_fn([r.float() for r in model(x)], targets)
+    fast = model.to(memory_format=torch.channels_last)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        raw = fast(x.contiguous(memory_format=torch.channels_last))
+    got, _ = loss_fn([r.float() for r in raw], targets)
+    assert abs(got.item() / ref.item() - 1.0) < 0.03
