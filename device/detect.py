@@ -180,6 +180,11 @@ def postprocess(heads: list[np.ndarray], spec: ModelSpec, lb: Letterbox, conf_th
 
 
 # ---------------------------------------------------------------------------------------------- backends
+# Classes found once per tree: below conf_thres their best box is kept if it reaches RESCUE_CONF.
+RESCUE_CLASSES = ("graft", "whole_tree")
+RESCUE_CONF = 0.05
+
+
 class Detector:
     """Base: subclasses implement `run(chw) -> list of raw heads`."""
 
@@ -187,13 +192,33 @@ class Detector:
 
     def __init__(self, spec: ModelSpec, threads: int = 2, conf_thres: float = 0.25, iou_thres: float = 0.45):
         self.spec, self.threads, self.conf_thres, self.iou_thres = spec, int(threads), conf_thres, iou_thres
+        self.rescue_conf = RESCUE_CONF
+        self.rescue_classes = tuple(n for n in RESCUE_CLASSES if n in spec.names)
 
     def run(self, chw: np.ndarray) -> list[np.ndarray]:
         raise NotImplementedError
 
     def __call__(self, image_bgr: np.ndarray) -> list[Detection]:
         chw, lb = preprocess(image_bgr, self.spec)
-        return postprocess(self.run(chw), self.spec, lb, self.conf_thres, self.iou_thres)
+        if not self.rescue_classes or self.rescue_conf >= self.conf_thres:
+            return postprocess(self.run(chw), self.spec, lb, self.conf_thres, self.iou_thres)
+        dets = postprocess(self.run(chw), self.spec, lb, self.rescue_conf, self.iou_thres)
+        return rescue_single_objects(dets, self.conf_thres, self.rescue_classes)
+
+
+def rescue_single_objects(dets: list[Detection], conf_thres: float, classes: tuple[str, ...]) -> list[Detection]:
+    """Detections at or above `conf_thres`, plus, for each class in `classes` with none there, its best one.
+
+    Every photographed tree has exactly one graft union and one crown, so a graft or a whole tree the detector
+    saw at a low score is still the best evidence there is; a missing one costs a phenotype (or a fallback).
+    """
+    keep = [d for d in dets if d.score >= conf_thres]
+    for name in classes:
+        if not any(d.name == name for d in keep):
+            cands = [d for d in dets if d.name == name]
+            if cands:
+                keep.append(max(cands, key=lambda d: d.score))
+    return keep
 
 
 class NcnnDetector(Detector):

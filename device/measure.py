@@ -228,13 +228,17 @@ def stem_probes(objects: list[ObjectDepth], cam: Intrinsics,
     trunk_probe = None
     if trunks and depth is not None:
         order = sorted(trunks, key=lambda t: t.box[3], reverse=True)
-        d_px = trunk_diameter_from_box(order[0].width, order[0].height, lean) / max(math.cos(a), 0.5)
         if graft is not None:
             up_px = opts.trunk_height_mm * cam.focal_px / depth
             gx, gy = graft.center
             x, y = gx + sign * up_px * math.sin(a), gy - up_px * math.cos(a)
         else:
             x, y = order[0].center
+        # The expected width sets the edge search window: take it from the trunk boxes at the probe's row
+        # (the lowest box often takes in the graft union's bulge and would double the window).
+        at_row = [t for t in trunks if t.box[1] <= y <= t.box[3]] or order[:1]
+        d_px = float(np.median([trunk_diameter_from_box(t.width, t.height, lean) for t in at_row])) \
+            / max(math.cos(a), 0.5)
         trunk_probe = StemProbe(x, y, d_px, max(3.0, 0.8 * d_px), lean, sign)
     graft_probes = []
     if graft is not None:

@@ -209,3 +209,18 @@ def test_missing_or_malformed_model_gives_one_line_error(model_dir, tmp_path):
 
     det = load_detector(model_dir, "ncnn")
     _one_line_error(lambda: det(np.zeros((10, 10), np.uint8)), "image")
+
+
+def test_rescue_keeps_the_best_low_score_graft_and_tree_only_when_none_passes():
+    from applepheno.device.detect import Detection, rescue_single_objects
+
+    def d(name, score):
+        return Detection({"fruit": 0, "graft": 1, "trunk": 2, "whole_tree": 3}[name], name, score, (0, 0, 1, 1))
+
+    dets = [d("fruit", 0.9), d("fruit", 0.1), d("graft", 0.17), d("graft", 0.08), d("trunk", 0.12),
+            d("whole_tree", 0.6), d("whole_tree", 0.2)]
+    kept = rescue_single_objects(dets, 0.25, ("graft", "whole_tree"))
+    names = sorted((k.name, k.score) for k in kept)
+    # fruit and trunk below the threshold stay out; the best graft is rescued; the tree passed on its own
+    assert names == [("fruit", 0.9), ("graft", 0.17), ("whole_tree", 0.6)]
+    assert rescue_single_objects([d("fruit", 0.1)], 0.25, ("graft",)) == []
