@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 DATA    ?= data/sim300
 EPOCHS  ?= 60
 IMGSZ   ?= 640
-WEIGHTS ?= models/yolov5n-apple.pt
+WEIGHTS ?= models/yolov5s-apple.pt
 NCNN_OUT ?= models
 
 .PHONY: setup test lint demo train export-ncnn bench clean

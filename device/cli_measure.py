@@ -8,7 +8,7 @@ from pathlib import Path
 
 from applepheno.errors import UserError
 
-DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "yolov5n-apple.yaml"
+DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "yolov5s-apple.yaml"
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -26,6 +26,9 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="int8 detector written by `applepheno bench` (used only if its mAP check passed)")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--conf", type=float, default=0.25, help="detection confidence threshold")
+    parser.add_argument("--nms", choices=["merge", "greedy"], default=None,
+                        help="merge: each kept box is the score-weighted mean of the boxes it suppressed "
+                             "(YOLOv5's merge-NMS, the default); greedy: the top box as it is")
     parser.add_argument("--mode", choices=["fast", "paper"], default="fast",
                         help="virtual focal: fast (working focal, reduced decode) or paper (VFSF at full resolution)")
     parser.add_argument("--trunk-method", choices=["box-solve", "paper-cos"], default="box-solve",
@@ -85,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
         detector = load_int8_detector(args.int8, threads=args.threads, conf_thres=args.conf)
     else:
         detector = load_detector(args.model, backend=args.backend, threads=args.threads, conf_thres=args.conf)
+    if args.nms is not None:
+        detector.merge_nms = args.nms == "merge"
     opts = PipelineOptions(mode=args.mode, use_capture=not args.no_capture, calibration=calibration,
                            self_calibrate=args.self_calibrate,
                            measure=MeasureOptions(trunk_method=args.trunk_method, tree_depth=args.tree_depth))

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from applepheno.device.letterbox import Letterbox, letterbox
-from applepheno.device.nms import batched_nms
+from applepheno.device.nms import batched_nms, merge_boxes
 from applepheno.errors import UserError
 
 SIDECAR_FORMAT = "applepheno-detector/1"
@@ -158,7 +158,7 @@ def decode(heads: list[np.ndarray], spec: ModelSpec) -> np.ndarray:
 
 
 def postprocess(heads: list[np.ndarray], spec: ModelSpec, lb: Letterbox, conf_thres: float, iou_thres: float,
-                max_det: int = 300, max_nms: int = 3000) -> list[Detection]:
+                max_det: int = 300, max_nms: int = 3000, merge: bool = False) -> list[Detection]:
     """Decode, keep score = obj * best class > conf_thres, class-wise NMS, map to original px."""
     pred = decode(heads, spec)
     pred = pred[pred[:, 4] > conf_thres]
@@ -174,7 +174,8 @@ def postprocess(heads: list[np.ndarray], spec: ModelSpec, lb: Letterbox, conf_th
         pred, cls, score = pred[top], cls[top], score[top]
     xyxy = np.concatenate((pred[:, :2] - pred[:, 2:4] / 2, pred[:, :2] + pred[:, 2:4] / 2), 1)
     idx = batched_nms(xyxy, score, cls, iou_thres)[:max_det]
-    boxes = lb.boxes_to_original(xyxy[idx])
+    kept = merge_boxes(xyxy, score, cls, idx, iou_thres) if merge else xyxy[idx]
+    boxes = lb.boxes_to_original(kept)
     return [Detection(int(c), spec.names[int(c)], float(s), tuple(float(v) for v in b))
             for c, s, b in zip(cls[idx], score[idx], boxes)]
 
@@ -183,6 +184,7 @@ def postprocess(heads: list[np.ndarray], spec: ModelSpec, lb: Letterbox, conf_th
 # Classes found once per tree: below conf_thres their best box is kept if it reaches RESCUE_CONF.
 RESCUE_CLASSES = ("graft", "whole_tree")
 RESCUE_CONF = 0.05
+MERGE_NMS = True
 
 
 class Detector:
@@ -193,6 +195,7 @@ class Detector:
     def __init__(self, spec: ModelSpec, threads: int = 2, conf_thres: float = 0.25, iou_thres: float = 0.45):
         self.spec, self.threads, self.conf_thres, self.iou_thres = spec, int(threads), conf_thres, iou_thres
         self.rescue_conf = RESCUE_CONF
+        self.merge_nms = MERGE_NMS
         self.rescue_classes = tuple(n for n in RESCUE_CLASSES if n in spec.names)
 
     def run(self, chw: np.ndarray) -> list[np.ndarray]:
@@ -201,8 +204,8 @@ class Detector:
     def __call__(self, image_bgr: np.ndarray) -> list[Detection]:
         chw, lb = preprocess(image_bgr, self.spec)
         if not self.rescue_classes or self.rescue_conf >= self.conf_thres:
-            return postprocess(self.run(chw), self.spec, lb, self.conf_thres, self.iou_thres)
-        dets = postprocess(self.run(chw), self.spec, lb, self.rescue_conf, self.iou_thres)
+            return postprocess(self.run(chw), self.spec, lb, self.conf_thres, self.iou_thres, merge=self.merge_nms)
+        dets = postprocess(self.run(chw), self.spec, lb, self.rescue_conf, self.iou_thres, merge=self.merge_nms)
         return rescue_single_objects(dets, self.conf_thres, self.rescue_classes)
 
 

@@ -37,3 +37,18 @@ def batched_nms(boxes: np.ndarray, scores: np.ndarray, classes: np.ndarray, iou_
     if len(boxes) == 0:
         return np.zeros(0, dtype=np.int64)
     return nms(boxes + classes[:, None].astype(boxes.dtype) * max_wh, scores, iou_thres)
+
+
+def merge_boxes(boxes: np.ndarray, scores: np.ndarray, classes: np.ndarray, keep: np.ndarray,
+                iou_thres: float) -> np.ndarray:
+    """Merge-NMS (as YOLOv5's `merge` option): each kept box becomes the mean of the same-class boxes that
+    overlap it by more than iou_thres, weighted by IoU x score. One box regression is noisy; the
+    neighbouring anchors' regressions of the same object average some of that noise out."""
+    out = boxes[keep].copy()
+    for j, i in enumerate(keep):
+        same = np.flatnonzero(classes == classes[i])
+        iou = box_iou_one(boxes[i], boxes[same])
+        near = iou > iou_thres
+        w = iou[near] * scores[same][near]
+        out[j] = (w[:, None] * boxes[same][near]).sum(0) / w.sum()
+    return out

@@ -224,3 +224,23 @@ def test_rescue_keeps_the_best_low_score_graft_and_tree_only_when_none_passes():
     # fruit and trunk below the threshold stay out; the best graft is rescued; the tree passed on its own
     assert names == [("fruit", 0.9), ("graft", 0.17), ("whole_tree", 0.6)]
     assert rescue_single_objects([d("fruit", 0.1)], 0.25, ("graft",)) == []
+
+
+def test_merge_nms_averages_the_overlapping_boxes_of_one_class_only():
+    from applepheno.device.nms import batched_nms, merge_boxes
+
+    boxes = np.array([[10, 10, 50, 50], [12, 10, 52, 50], [8, 10, 48, 50], [11, 10, 51, 50], [200, 0, 240, 40]],
+                     dtype=np.float64)
+    scores = np.array([0.9, 0.6, 0.6, 0.5, 0.8])
+    classes = np.array([1, 1, 1, 2, 1])  # the fourth box overlaps but is another class
+    keep = batched_nms(boxes, scores, classes, 0.45)
+    assert sorted(keep.tolist()) == [0, 3, 4]
+    merged = merge_boxes(boxes, scores, classes, keep, 0.45)
+    by_index = dict(zip(keep.tolist(), merged))
+    # the +2 and -2 px neighbours weigh the same: the merged box stays put; the lone boxes are unchanged
+    np.testing.assert_allclose(by_index[0], [10, 10, 50, 50], atol=1e-9)
+    np.testing.assert_allclose(by_index[3], boxes[3])
+    np.testing.assert_allclose(by_index[4], boxes[4])
+    # an uneven neighbourhood pulls the box towards the heavier side
+    skewed = merge_boxes(boxes[:2], scores[:2], classes[:2], np.array([0]), 0.45)[0]
+    assert 10 < skewed[0] < 12 and 50 < skewed[2] < 52

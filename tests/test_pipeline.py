@@ -16,7 +16,7 @@ from applepheno.sim.pairs import make_pair
 from applepheno.sim.scene import Knobs
 
 ROOT = Path(__file__).resolve().parents[1]
-MODEL = ROOT / "models" / "yolov5n-apple.yaml"
+MODEL = ROOT / "models" / "yolov5s-apple.yaml"
 
 
 @pytest.fixture(scope="module")

@@ -13,5 +13,6 @@ preprocess:
 input_blob: images
 output_blobs: [head_p3, head_p4, head_p5]
 output_layout: raw_conv
-files: {onnx: yolov5n-apple.onnx, ncnn_param: yolov5n-apple.param, ncnn_bin: yolov5n-apple.bin, ncnn_bin_fp32: yolov5n-apple.fp32.bin,
-  ncnn_bin_fp16: yolov5n-apple.bin}
+# the fp32 .bin is left out of git (28 MB): `make export-ncnn` writes it beside the fp16 one
+files: {onnx: yolov5s-apple.onnx, ncnn_param: yolov5s-apple.param, ncnn_bin: yolov5s-apple.bin,
+  ncnn_bin_fp16: yolov5s-apple.bin}

@@ -1,32 +1,37 @@
 data: /work/main/data/sim300-paper/data.yaml
-epochs: 7
+epochs: 40
 imgsz: 640
 batch: 8
-variant: n
+variant: s
 model_yaml: /work/main/train/yolov5s.yaml
 hyp: /work/main/train/hyp.paper.yaml
 hyp_set:
-  nbs: '8'
-  warmup_epochs: '0.5'
+  nbs: '16'
+  warmup_epochs: '1.0'
+  fliplr: '0.5'
+  hsv_h: '0.015'
+  hsv_s: '0.7'
+  hsv_v: '0.4'
 cos_lr: false
 device: ''
-workers: 1
+workers: 0
 threads: 1
 cache: true
 project: /work/main/runs/train
-name: shipped-n
+name: shipped-s
 exist_ok: true
 seed: 0
 val_batch: 8
 weights: ''
+amp: auto
 hyp_resolved:
   lr0: 0.01
   lrf: 0.01
   momentum: 0.937
   weight_decay: 0.0005
   batch: 4
-  nbs: 8
-  warmup_epochs: 0.5
+  nbs: 16
+  warmup_epochs: 1.0
   warmup_momentum: 0.8
   warmup_bias_lr: 0.1
   box: 0.05
@@ -38,9 +43,9 @@ hyp_resolved:
   label_smoothing: 0.0
   ema_decay: 0.9999
   grad_clip: 10.0
-  hsv_h: 0.0
-  hsv_s: 0.0
-  hsv_v: 0.0
-  fliplr: 0.0
+  hsv_h: 0.015
+  hsv_s: 0.7
+  hsv_v: 0.4
+  fliplr: 0.5
   flipud: 0.0
   mosaic: 0.0
