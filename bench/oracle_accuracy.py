@@ -17,16 +17,17 @@ from tqdm import tqdm
 
 from applepheno.device import results as res
 from applepheno.device.evaluate import evaluate, format_table3, scatter_plots
+from applepheno.device.measure import MeasureOptions
 from applepheno.device.oracle import OracleDetector
 from applepheno.device.pair import find_pairs
 from applepheno.device.pipeline import PipelineOptions, run_pair
 
 
-def run(pairs_root: Path, out_csv: Path, jitter_px: float = 0.0) -> dict:
+def run(pairs_root: Path, out_csv: Path, jitter_px: float = 0.0, graft_width: str = "box") -> dict:
     rows, fruits = [], []
     for pair in tqdm(find_pairs(pairs_root), desc="oracle", unit="tree", disable=not sys.stderr.isatty()):
         result = run_pair(pair, OracleDetector(pair / "truth.json", all_trees=True, jitter_px=jitter_px),
-                          PipelineOptions()).as_dict()
+                          PipelineOptions(measure=MeasureOptions(graft_width=graft_width))).as_dict()
         res.write_tree_json(out_csv, pair.name, result)
         rows.append(res.tree_row(pair.name, result))
         fruits.extend(res.fruit_rows(pair.name, result))
@@ -42,8 +43,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, required=True, help="results CSV")
     p.add_argument("--jitter-px", type=float, default=0.0,
                    help="Gaussian noise on every box corner (working-image px), to mimic a detector")
+    p.add_argument("--graft-width", choices=["box", "edges", "narrower"], default="box",
+                   help="graft width reading (default box: a true box has no slack; the runtime's default is narrower)")
     a = p.parse_args(argv)
-    print(format_table3(run(a.pairs, a.out, a.jitter_px)))
+    print(format_table3(run(a.pairs, a.out, a.jitter_px, a.graft_width)))
     return 0
 
 

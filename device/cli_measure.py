@@ -35,6 +35,9 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="diameter of a leaning trunk: solve the box for d (default) or the paper's width*cos(a)")
     parser.add_argument("--tree-depth", choices=["trunk", "whole-tree"], default="trunk",
                         help="depth for tree height: the trunk/graft matches (default) or the whole-tree box's match")
+    parser.add_argument("--graft-width", choices=["narrower", "box", "edges"], default="narrower",
+                        help="ground diameter from the graft box's width, the silhouette edges, or the narrower "
+                             "of the two (default: both err wide with a detector)")
     parser.add_argument("--calib", type=Path, help="per-unit calibration YAML from `applepheno calibrate`")
     parser.add_argument("--self-calibrate", action="store_true", help="refine the ultra-wide rotation per pair")
     parser.add_argument("--no-capture", action="store_true", help="ignore capture.json (use the profile only)")
@@ -92,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
         detector.merge_nms = args.nms == "merge"
     opts = PipelineOptions(mode=args.mode, use_capture=not args.no_capture, calibration=calibration,
                            self_calibrate=args.self_calibrate,
-                           measure=MeasureOptions(trunk_method=args.trunk_method, tree_depth=args.tree_depth))
+                           measure=MeasureOptions(trunk_method=args.trunk_method, tree_depth=args.tree_depth,
+                                                  graft_width=args.graft_width))
     rows, fruits, failed = [], [], 0
     for item in tqdm(pairs, desc="measuring", unit="tree", disable=len(pairs) < 2 or not sys.stderr.isatty()):
         name = _name(item)

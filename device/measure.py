@@ -43,7 +43,10 @@ class MeasureOptions:
     stem_depth: bool = True  # trunk and graft at the median depth of all stem matches (not one box's own)
     trunk_height_mm: float = 100.0  # where the trunk diameter is read: this far above the graft (section 2.1)
     edges: bool = True  # read the trunk's width from its silhouette edges when the pipeline provides them
-    graft_edges: bool = False  # the union's width from edges too (on simulator pairs the box is better)
+    # The union's width: "box" (the detection box's width), "edges" (the widest silhouette row of a scan down
+    # the box) or "narrower" of the two. Both err wide with a detector (box slack; clutter beside the stem),
+    # so the narrower one is the better reading: on 30 tuning trees 9.2 % MAPE against 12.4 (box), 16.4 (edges).
+    graft_width: str = "narrower"
     # trunk / graft outside this is a misread trunk (the paper: graft ~ 2.18 x trunk, i.e. 1.75-2.7 allowed)
     trunk_graft_ratio_range: tuple[float, float] = (0.37, 0.57)
     fruit_depth: str = "canopy"  # or "own" (the paper: each fruit its own match, else the nearest object's)
@@ -297,8 +300,12 @@ def measure_graft(grafts: list[ObjectDepth], objects: list[ObjectDepth], cam: In
         return Value(None, MISSING, detail={"reason": "no depth for the graft or any other object"})
     cx, cy = graft.center
     d_px, method = graft.width, "box width"
-    if opts.graft_edges and edges is not None and edges.graft_width_px is not None:
-        d_px, method = edges.graft_width_px * math.cos(math.radians(incl or 0.0)), "silhouette edges"
+    if opts.graft_width not in ("box", "edges", "narrower"):
+        raise ValueError(f"graft_width {opts.graft_width!r}: expected box, edges or narrower")
+    if opts.graft_width != "box" and edges is not None and edges.graft_width_px is not None:
+        edge_px = edges.graft_width_px * math.cos(math.radians(incl or 0.0))
+        if opts.graft_width == "edges" or edge_px < d_px:
+            d_px, method = edge_px, "silhouette edges"
     ratio = _width_mm(cx, cy, d_px, 1.0, cam)
     d_mm = _centre_depth(depth, ratio, opts.surface_to_centre) * ratio
     flag = MEASURED if not src.startswith("fallback") else src

@@ -184,3 +184,24 @@ def test_trunk_as_wide_as_its_graft_falls_back_to_the_ratio():
     plausible = leaning_section_box((0.0, 900.0, depth), 60.0, 30.0, 0.0)
     ph = measure_tree([obj(0, "graft", graft, depth - 33.0), obj(1, "trunk", plausible, depth - 15.0)], CAM)
     assert ph.trunk_diameter.flag == "measured"
+
+
+def test_graft_width_narrower_of_box_and_edges():
+    from applepheno.device.measure import StemEdges, measure_graft
+
+    cam = Intrinsics(3000.0, 1499.5, 1999.5, 3000, 4000)
+    graft = obj(0, "graft", (1450, 3000, 1550, 3150), 3000.0)  # 100 px wide box
+    objects = [graft]
+
+    def ground(mode, edge_px):
+        edges = StemEdges(None, None, edge_px, None)
+        return measure_graft([graft], objects, cam, MeasureOptions(graft_width=mode), edges, 0.0)
+
+    box_mm = ground("box", 80.0).value_mm
+    assert ground("box", 80.0).detail["method"] == "box width"
+    narrower = ground("narrower", 80.0)
+    assert narrower.detail["method"] == "silhouette edges" and narrower.value_mm < box_mm
+    assert abs(narrower.value_mm / box_mm - 0.8) < 0.01
+    assert ground("narrower", 120.0).value_mm == box_mm  # wider edges: the box stands
+    assert ground("narrower", None).value_mm == box_mm  # edges unread: the box stands
+    assert ground("edges", 120.0).value_mm > box_mm
