@@ -37,12 +37,19 @@ from tqdm import tqdm
 from applepheno.device import calibration as cal
 from applepheno.device import results as res
 from applepheno.device.evaluate import PHENOTYPES, evaluate
+from applepheno.device.measure import MeasureOptions
 from applepheno.device.oracle import OracleDetector
 from applepheno.device.pipeline import PipelineOptions, run_pair
 from applepheno.device.profiles import load_profile
 from applepheno.sim.calibration_scene import make_calibration_capture
 from applepheno.sim.pairs import make_pair
 from applepheno.sim.scene import Knobs, unit_knobs
+
+
+def study_options(**kw) -> PipelineOptions:
+    """The runtime's options, with the graft read from its box: these studies feed true boxes, which have no slack."""
+    return PipelineOptions(measure=MeasureOptions(graft_width="box"), **kw)
+
 
 CONDITIONS = ("aligned", "(a) capture.json", "(b) calib + self-cal", "calib only", "(c) self-cal only", "nominal")
 
@@ -120,18 +127,18 @@ def study_units(args: argparse.Namespace) -> dict:
                 dest.append(_render(profile, args.seed, index, root, knobs, args.scale))
             calibs[mis_pairs[-1]] = calib
     reports: dict[str, dict] = {}
-    reports["aligned"] = _measure(ref_pairs, out / "results" / "aligned.csv", PipelineOptions(), "aligned")
-    reports["(a) capture.json"] = _measure(mis_pairs, out / "results" / "a.csv", PipelineOptions(), "(a)")
+    reports["aligned"] = _measure(ref_pairs, out / "results" / "aligned.csv", study_options(), "aligned")
+    reports["(a) capture.json"] = _measure(mis_pairs, out / "results" / "a.csv", study_options(), "(a)")
     for name, tag, kw in (("(b) calib + self-cal", "b", {"self_calibrate": True}), ("calib only", "calib", {})):
         parts = []
         for u in range(args.units):
             chunk = mis_pairs[u * args.trees_per_unit:(u + 1) * args.trees_per_unit]
-            opts = PipelineOptions(use_capture=False, calibration=calibs[chunk[0]], **kw)
+            opts = study_options(use_capture=False, calibration=calibs[chunk[0]], **kw)
             parts.append(_measure(chunk, out / "results" / f"{tag}_unit{u + 1}.csv", opts, f"{tag} unit {u + 1}"))
         reports[name] = _merge(parts, out / "results" / f"{tag}.csv", mis_pairs[0].parent)
     reports["(c) self-cal only"] = _measure(mis_pairs, out / "results" / "c.csv",
-                                            PipelineOptions(use_capture=False, self_calibrate=True), "(c)")
-    reports["nominal"] = _measure(mis_pairs, out / "results" / "nominal.csv", PipelineOptions(use_capture=False),
+                                            study_options(use_capture=False, self_calibrate=True), "(c)")
+    reports["nominal"] = _measure(mis_pairs, out / "results" / "nominal.csv", study_options(use_capture=False),
                                   "nominal")
     errs = np.abs(np.array(angle_errs))
     print(f"\nfar-scene calibration, |error| per axis over {args.units} units (deg): "
@@ -166,7 +173,7 @@ def study_pitch(args: argparse.Namespace) -> dict:
         root = out / f"pitch_{pitch:g}"
         pairs = [_render(profile, args.seed, i, root, knobs, args.scale) for i in range(1, args.trees + 1)]
         reports[f"pitch {pitch:g} deg"] = _measure(pairs, out / "results" / f"pitch_{pitch:g}.csv",
-                                                   PipelineOptions(), f"pitch {pitch:g}")
+                                                   study_options(), f"pitch {pitch:g}")
     print(f"\nphone pitch study: {args.trees} trees at 4.5-5.5 m, capture.json gravity, true boxes, "
           f"scale {args.scale}\n")
     print(_table(reports).replace("| rectification |", "| phone pitch |"))
