@@ -18,10 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from applepheno.device.profiles import PhoneProfile
-from applepheno.sim import sensor
-from applepheno.sim.cameras import make_cameras, misalignment
-from applepheno.sim.pairs import RenderedPair, pair_scene, write_pair
-from applepheno.sim.render import render
+from applepheno.sim.cameras import misalignment
+from applepheno.sim.pairs import RenderedPair, pair_scene, render_photos, write_pair
 from applepheno.sim.scene import Knobs, Scene
 
 LOOKOUT_HEIGHT_MM = 250_000.0  # camera above the valley floor
@@ -45,21 +43,8 @@ def far_scene(profile: PhoneProfile, seed: int, knobs: Knobs, distance_m: float 
 
 
 def render_far_pair(profile: PhoneProfile, scene: Scene, scale: float = 1.0) -> RenderedPair:
-    rig = scene.rig
-    main, uw = make_cameras(profile, rig, scale)
-    frame_main = render(scene, main)
-    blur = scene.knobs.lens_blur_px
-    main_rgb = sensor.add_noise(sensor.lens_blur(frame_main.rgb, blur), rig.noise_sigma, rig.noise_seed)
-    kappa = rig.uw_distortion_android
-    if sensor.has_distortion(kappa):
-        pad = sensor.distortion_padding(uw, kappa)
-        frame_uw = render(scene, uw.padded(*pad))
-        uw_rgb = sensor.distort(frame_uw.rgb, uw, pad, kappa)
-    else:
-        frame_uw = render(scene, uw)
-        uw_rgb = frame_uw.rgb
-    uw_rgb = sensor.ultrawide_tone(sensor.lens_blur(uw_rgb, blur), rig, scene.knobs.uw_vignetting)
-    uw_rgb = sensor.add_noise(uw_rgb, rig.noise_sigma * 1.6, rig.noise_seed + 1)
+    pair = render_photos(profile, scene, scale)
+    rig, main, uw, frame_main = scene.rig, pair.main_cam, pair.uw_cam, pair.frame_main
     m = misalignment(rig)
     finite = frame_main.depth[frame_main.depth < 1e8]
     truth = {
@@ -83,7 +68,8 @@ def render_far_pair(profile: PhoneProfile, scene: Scene, scale: float = 1.0) -> 
                   "unit_distortion_android": scene.knobs.unit_distortion_android,
                   "drawn": {"uw_distortion_android_upright": list(rig.uw_distortion_android)}},
     }
-    return RenderedPair(scene, profile, scale, main, uw, main_rgb, uw_rgb, frame_main, frame_uw, truth)
+    pair.truth = truth
+    return pair
 
 
 def make_calibration_capture(profile: PhoneProfile, seed: int, out_dir: Path, scale: float, knobs: Knobs,

@@ -57,8 +57,8 @@ def pair_scene(profile: PhoneProfile, seed: int | list[int], knobs: Knobs | None
                       distance_mm=distance_mm)
 
 
-def render_pair(profile: PhoneProfile, scene: Scene, scale: float = 1.0) -> RenderedPair:
-    """Both photos of one scene, with the realism knobs of the scene applied."""
+def render_photos(profile: PhoneProfile, scene: Scene, scale: float = 1.0) -> RenderedPair:
+    """Both photos of one scene, with the realism knobs of the scene applied; `truth` left empty."""
     rig = scene.rig
     main, uw = make_cameras(profile, rig, scale)
     frame_main = render(scene, main)
@@ -75,8 +75,14 @@ def render_pair(profile: PhoneProfile, scene: Scene, scale: float = 1.0) -> Rend
         uw_rgb = frame_uw.rgb
     uw_rgb = sensor.ultrawide_tone(sensor.lens_blur(uw_rgb, blur), rig, scene.knobs.uw_vignetting)
     uw_rgb = sensor.add_noise(uw_rgb, rig.noise_sigma * 1.6, rig.noise_seed + 1)
-    truth = scene_truth(scene, profile.name, main, uw, frame_main, frame_uw, scale)
-    return RenderedPair(scene, profile, scale, main, uw, main_rgb, uw_rgb, frame_main, frame_uw, truth)
+    return RenderedPair(scene, profile, scale, main, uw, main_rgb, uw_rgb, frame_main, frame_uw, {})
+
+
+def render_pair(profile: PhoneProfile, scene: Scene, scale: float = 1.0) -> RenderedPair:
+    """Both photos of one orchard scene and its truth (the target tree's phenotypes, labels, cameras)."""
+    pair = render_photos(profile, scene, scale)
+    pair.truth = scene_truth(scene, profile.name, pair.main_cam, pair.uw_cam, pair.frame_main, pair.frame_uw, scale)
+    return pair
 
 
 # --- files ------------------------------------------------------------------------------------------------
