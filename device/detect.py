@@ -203,10 +203,11 @@ class Detector:
 
     def __call__(self, image_bgr: np.ndarray) -> list[Detection]:
         chw, lb = preprocess(image_bgr, self.spec)
-        if not self.rescue_classes or self.rescue_conf >= self.conf_thres:
-            return postprocess(self.run(chw), self.spec, lb, self.conf_thres, self.iou_thres, merge=self.merge_nms)
-        dets = postprocess(self.run(chw), self.spec, lb, self.rescue_conf, self.iou_thres, merge=self.merge_nms)
-        return rescue_single_objects(dets, self.conf_thres, self.rescue_classes)
+        rescue = bool(self.rescue_classes) and self.rescue_conf < self.conf_thres
+        # Greedy NMS at the lower threshold keeps the same boxes above conf_thres: only a higher score suppresses.
+        dets = postprocess(self.run(chw), self.spec, lb, self.rescue_conf if rescue else self.conf_thres,
+                           self.iou_thres, merge=self.merge_nms)
+        return rescue_single_objects(dets, self.conf_thres, self.rescue_classes) if rescue else dets
 
 
 def rescue_single_objects(dets: list[Detection], conf_thres: float, classes: tuple[str, ...]) -> list[Detection]:
