@@ -27,6 +27,7 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -61,10 +62,13 @@ def _render(profile, seed: int, index: int, root: Path, knobs: Knobs, scale: flo
     return folder
 
 
-def _measure(pairs: list[Path], out_csv: Path, opts: PipelineOptions, desc: str) -> dict:
+def _measure(pairs: list[Path], out_csv: Path, opts: PipelineOptions | Callable[[Path], PipelineOptions],
+             desc: str) -> dict:
+    """Table 3 of the pairs measured with true boxes; `opts` may depend on the pair (its unit's calibration)."""
     rows, fruits, depth_err, rects = [], [], [], []
     for pair in tqdm(pairs, desc=desc, unit="tree", disable=not sys.stderr.isatty()):
-        result = run_pair(pair, OracleDetector(pair / "truth.json", all_trees=True), opts).as_dict()
+        pair_opts = opts(pair) if callable(opts) else opts
+        result = run_pair(pair, OracleDetector(pair / "truth.json", all_trees=True), pair_opts).as_dict()
         rows.append(res.tree_row(pair.name, result))
         fruits.extend(res.fruit_rows(pair.name, result))
         rects.append(result["rectification"])
@@ -130,12 +134,10 @@ def study_units(args: argparse.Namespace) -> dict:
     reports["aligned"] = _measure(ref_pairs, out / "results" / "aligned.csv", study_options(), "aligned")
     reports["(a) capture.json"] = _measure(mis_pairs, out / "results" / "a.csv", study_options(), "(a)")
     for name, tag, kw in (("(b) calib + self-cal", "b", {"self_calibrate": True}), ("calib only", "calib", {})):
-        parts = []
-        for u in range(args.units):
-            chunk = mis_pairs[u * args.trees_per_unit:(u + 1) * args.trees_per_unit]
-            opts = study_options(use_capture=False, calibration=calibs[chunk[0]], **kw)
-            parts.append(_measure(chunk, out / "results" / f"{tag}_unit{u + 1}.csv", opts, f"{tag} unit {u + 1}"))
-        reports[name] = _merge(parts, out / "results" / f"{tag}.csv", mis_pairs[0].parent)
+        def unit_opts(pair: Path, kw: dict = kw) -> PipelineOptions:
+            return study_options(use_capture=False, calibration=calibs[pair], **kw)
+
+        reports[name] = _measure(mis_pairs, out / "results" / f"{tag}.csv", unit_opts, tag)
     reports["(c) self-cal only"] = _measure(mis_pairs, out / "results" / "c.csv",
                                             study_options(use_capture=False, self_calibrate=True), "(c)")
     reports["nominal"] = _measure(mis_pairs, out / "results" / "nominal.csv", study_options(use_capture=False),
@@ -148,20 +150,6 @@ def study_units(args: argparse.Namespace) -> dict:
           f"misalignment up to {args.misalign_deg} deg per axis, scale {args.scale}, true boxes\n")
     print(_table(reports))
     return reports
-
-
-def _merge(parts: list[dict], out_csv: Path, truth_root: Path) -> dict:
-    rows, fruits = [], []
-    for f in sorted(out_csv.parent.glob(out_csv.stem + "_unit*.csv")):
-        if f.name.endswith("_fruits.csv"):
-            continue
-        rows.extend(res.read_csv(f))
-        fruits.extend(res.read_csv(res.fruits_csv_path(f)))
-    res.write_tables(out_csv, rows, fruits)
-    report = evaluate(out_csv, truth_root)
-    report["depth_err"] = np.concatenate([p["depth_err"] for p in parts])
-    report["rectifications"] = [r for p in parts for r in p["rectifications"]]
-    return report
 
 
 def study_pitch(args: argparse.Namespace) -> dict:

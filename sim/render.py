@@ -177,7 +177,6 @@ def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_dep
         if hedge.any():
             f = tx.sample("foliage", hx, hh, texel_mm=9.0 * ts)
             f2 = tx.sample("speckle", hx, hh, texel_mm=6.0 * ts)
-            low = np.clip(1.0 - hh / (700.0 * ts), 0.0, 1.0)  # trunks and shade at the bottom of far rows
             if scene.landscape:
                 # Fields, woods and rocks on a far slope: more contrast, and tiles mixed at incommensurate
                 # scales so no pattern repeats within the view (repeats defeat feature matching).
@@ -190,6 +189,7 @@ def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_dep
                     col = (woods[k] + (fields[k] - woods[k]) * field) * v
                     np.copyto(rgb[..., k], 0.85 * col + 0.15 * lt.sky_horizon[k], where=hedge)
             else:
+                low = np.clip(1.0 - hh / (700.0 * ts), 0.0, 1.0)  # trunks and shade at the bottom of far rows
                 v = (0.55 + 0.16 * f + 0.1 * f2) * (1.0 - 0.45 * low) * (0.55 + 0.45 * ground_light)
                 base = np.array([0.17, 0.29, 0.10], np.float32)
                 haze = np.array(lt.sky_horizon, np.float32)

@@ -456,14 +456,18 @@ def fit_distance_and_tilt(tree_height_mm: float, camera_height_mm: float, distan
     return d, math.degrees(tilt), math.degrees(slack)
 
 
+def draw_uw_distortion(rng: np.random.Generator, scale: float) -> tuple[float, float, float, float, float]:
+    """An ultra-wide's barrel distortion, Android order (k1, k2, k3, p1, p2), `scale` x the typical size."""
+    return (float(scale * rng.uniform(0.02, 0.05)), float(scale * rng.uniform(-0.004, 0.008)), 0.0,
+            float(scale * rng.uniform(-3e-4, 3e-4)), float(scale * rng.uniform(-3e-4, 3e-4)))
+
+
 def unit_knobs(knobs: Knobs, unit_seed: int) -> Knobs:
     """`knobs` for the phone unit `unit_seed`: one module rotation (uniform within +-misalign_max_deg per
     axis) and one ultra-wide distortion, the same for every pair and calibration capture of that unit."""
     rng = np.random.default_rng([int(unit_seed), 0x0417])
     mis = tuple(float(v) for v in rng.uniform(-knobs.misalign_max_deg, knobs.misalign_max_deg, 3))
-    k = knobs.uw_distortion
-    kappa = (float(k * rng.uniform(0.02, 0.05)), float(k * rng.uniform(-0.004, 0.008)), 0.0,
-             float(k * rng.uniform(-3e-4, 3e-4)), float(k * rng.uniform(-3e-4, 3e-4)))
+    kappa = draw_uw_distortion(rng, knobs.uw_distortion)
     return replace(knobs, unit_misalign_deg=mis, unit_distortion_android=kappa)
 
 
@@ -482,9 +486,7 @@ def make_rig(rng: np.random.Generator, knobs: Knobs, tree_height_mm: float, dist
     mis = tuple(float(v) for v in rng.uniform(-knobs.misalign_max_deg, knobs.misalign_max_deg, 3))
     gain = float(rng.uniform(*knobs.uw_exposure_range))
     cg = tuple(float(v) for v in 1.0 + rng.uniform(-knobs.uw_color_shift, knobs.uw_color_shift, 3))
-    k = knobs.uw_distortion
-    kappa = (float(k * rng.uniform(0.02, 0.05)), float(k * rng.uniform(-0.004, 0.008)), 0.0,
-             float(k * rng.uniform(-3e-4, 3e-4)), float(k * rng.uniform(-3e-4, 3e-4)))
+    kappa = draw_uw_distortion(rng, knobs.uw_distortion)
     # the per-pair draws above still happen, so a unit or a fixed pitch changes nothing else in the scene
     if knobs.unit_misalign_deg is not None:
         mis = tuple(float(v) for v in knobs.unit_misalign_deg)
