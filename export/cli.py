@@ -8,7 +8,13 @@ from pathlib import Path
 from applepheno.errors import UserError
 
 
-def _imgsz(values: list[int]) -> tuple[int, int]:
+def _imgsz(values: list[int] | None, weights: Path) -> tuple[int, int]:
+    if not values:  # the input the checkpoint was trained and validated at
+        from applepheno.train.model import read_checkpoint
+
+        ckpt = read_checkpoint(weights)
+        size = int(ckpt.get("imgsz", 640))
+        return tuple(int(v) for v in ckpt.get("input_hw") or (size, size))
     if len(values) == 1:
         return values[0], values[0]
     if len(values) == 2:
@@ -19,8 +25,8 @@ def _imgsz(values: list[int]) -> tuple[int, int]:
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--weights", required=True, type=Path, help="checkpoint (.pt) written by applepheno train")
     p.add_argument("--out", required=True, type=Path, help="output folder")
-    p.add_argument("--imgsz", nargs="+", type=int, default=[640, 640], metavar="N",
-                   help="network input: one size or HEIGHT WIDTH (default 640 640)")
+    p.add_argument("--imgsz", nargs="+", type=int, default=None, metavar="N",
+                   help="network input: one size or HEIGHT WIDTH (default: the checkpoint's training input)")
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -51,7 +57,8 @@ def register(parser: argparse.ArgumentParser) -> None:
 def run_onnx(args: argparse.Namespace) -> int:
     from applepheno.export.onnx_export import export_onnx
 
-    path = export_onnx(args.weights, args.out / f"{args.weights.stem}.onnx", _imgsz(args.imgsz), opset=args.opset)
+    hw = _imgsz(args.imgsz, args.weights)
+    path = export_onnx(args.weights, args.out / f"{args.weights.stem}.onnx", hw, opset=args.opset)
     print(f"wrote {path} and {path.with_suffix('.yaml').name}")
     return 0
 
@@ -59,7 +66,8 @@ def run_onnx(args: argparse.Namespace) -> int:
 def run_ncnn(args: argparse.Namespace) -> int:
     from applepheno.export.build import export_ncnn
 
-    sidecar = export_ncnn(args.weights, args.out, _imgsz(args.imgsz), fp16=args.fp16, with_pnnx=args.pnnx)
+    hw = _imgsz(args.imgsz, args.weights)
+    sidecar = export_ncnn(args.weights, args.out, hw, fp16=args.fp16, with_pnnx=args.pnnx)
     stem = sidecar.stem
     names = [f"{stem}.onnx", f"{stem}.param", f"{stem}.bin", f"{stem}.{'fp32' if args.fp16 else 'fp16'}.bin",
              sidecar.name] + ([f"pnnx/{stem}.param", f"pnnx/{stem}.bin"] if args.pnnx else [])

@@ -342,5 +342,11 @@ def test_cli_export_onnx_with_checkpoint_and_non_square_size(tmp_path, capsys):
     ref = [r[0] for r in ort_run(spec.file("onnx"), x)]
     assert ref[0].shape == (27, 32, 40)
     assert max_diff(ncnn_heads(tmp_path / "w.param", tmp_path / "w.bin", x), ref) <= 1e-4
+    # without --imgsz the export takes the input the checkpoint was trained at
+    save_checkpoint({**ckpt, "input_hw": [320, 256]}, tmp_path / "r.pt")
+    assert cli_main(["export", "onnx", "--weights", str(tmp_path / "r.pt"), "--out", str(tmp_path / "o")]) == 0
+    assert read_spec(tmp_path / "o" / "r.yaml").input_hw == (320, 256)
+    assert cli_main(["export", "onnx", "--weights", str(tmp_path / "w.pt"), "--out", str(tmp_path / "o")]) == 0
+    assert read_spec(tmp_path / "o" / "w.yaml").input_hw == (320, 320)  # older files: imgsz square
     assert cli_main(["export", "onnx", "--weights", str(tmp_path / "none.pt"), "--out", str(tmp_path)]) == 2
     assert "none.pt" in capsys.readouterr().err

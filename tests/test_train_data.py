@@ -1,10 +1,11 @@
 """Dataset reading, letterbox and the online augmentation options."""
 
+import cv2
 import numpy as np
 import pytest
 
 from applepheno.errors import UserError
-from applepheno.train.data import YoloDataset, collate, label_path, letterbox, load_data_config
+from applepheno.train.data import YoloDataset, collate, input_shape, label_path, letterbox, load_data_config
 from applepheno.train.toydata import make_toy_dataset
 
 
@@ -62,3 +63,41 @@ def test_online_flip_and_mosaic_keep_boxes_on_their_objects(tmp_path):
     hsv_sat = img.numpy().max(0).astype(int) - img.numpy().min(0).astype(int)
     for x, y, _, _ in xywh:
         assert hsv_sat[min(int(y * 64), 63), min(int(x * 64), 63)] > 60
+
+
+def test_rect_input_keeps_the_photo_aspect_and_its_labels(tmp_path):
+    # portrait 3:4 photos: the rect input is 64 x 48 (no padding), labels normalised to that rectangle
+    root = tmp_path / "ds"
+    for sub in ("images/train", "labels/train", "images/val", "labels/val"):
+        (root / sub).mkdir(parents=True)
+    rng = np.random.default_rng(5)
+    img = rng.integers(0, 60, (128, 96, 3), dtype=np.uint8)
+    img[20:60, 10:40] = (0, 0, 255)  # one red object, x 10-40 of 96, y 20-60 of 128
+    cv2.imwrite(str(root / "images/train/a.png"), img)
+    cv2.imwrite(str(root / "images/val/a.png"), img)
+    row = f"0 {25 / 96:.6f} {40 / 128:.6f} {30 / 96:.6f} {40 / 128:.6f}\n"
+    (root / "labels/train/a.txt").write_text(row)
+    (root / "labels/val/a.txt").write_text(row)
+    (root / "data.yaml").write_text(f"path: {root}\ntrain: images/train\nval: images/val\nnames: [a]\n")
+    cfg = load_data_config(root)
+    assert input_shape(64, False) == (64, 64)
+    shape = input_shape(64, True, cfg.train[0], stride=16)
+    assert shape == (64, 48)
+    ds = YoloDataset(cfg.train, cfg.nc, 64, shape=shape)
+    x, lab, _ = ds[0]
+    assert x.shape == (3, 64, 48)
+    assert np.allclose(lab[0, 2:].numpy(), [float(v) for v in row.split()[1:]], atol=1e-5)
+    # the box, mapped to input px, covers the red patch (RGB: red is channel 0)
+    cx, cy, w, h = lab[0, 2:].numpy() * np.array([48, 64, 48, 64])
+    red = x.numpy()[0].astype(int) - x.numpy()[2].astype(int) > 100
+    ys, xs = np.nonzero(red)
+    assert abs(xs.min() - (cx - w / 2)) <= 1 and abs(xs.max() + 1 - (cx + w / 2)) <= 1
+    assert abs(ys.min() - (cy - h / 2)) <= 1 and abs(ys.max() + 1 - (cy + h / 2)) <= 1
+    # a horizontal flip mirrors x about the rectangle's own width
+    flipped = YoloDataset(cfg.train, cfg.nc, 64, augment=True, hyp={"fliplr": 1.0}, shape=shape)[0]
+    assert flipped[0].shape == (3, 64, 48)
+    assert np.allclose(flipped[1][0, 2].numpy(), 1 - lab[0, 2].numpy(), atol=1e-6)
+    with pytest.raises(UserError, match="mosaic needs a square"):
+        YoloDataset(cfg.train, cfg.nc, 64, augment=True, hyp={"mosaic": 1.0}, shape=shape)
+    with pytest.raises(UserError, match="long side"):
+        YoloDataset(cfg.train, cfg.nc, 64, shape=(32, 32))

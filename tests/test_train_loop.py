@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import pytest
 import torch
 
@@ -57,6 +58,22 @@ def test_train_outputs_then_val_cli(tmp_path, capsys):
     assert main(["train", "--data", str(data), "--epochs", "1", *FAST, "--project", str(tmp_path / "runs"),
                  "--name", "a"]) == 0
     assert (tmp_path / "runs" / "a2" / "weights" / "last.pt").is_file()
+
+
+def test_rect_training_records_its_input_and_validates_at_it(tmp_path, capsys):
+    data = make_toy_dataset(tmp_path / "toy", n_train=2, n_val=1, size_px=128, seed=1).parent
+    for img in (data / "images").rglob("*.png"):  # make the photos portrait 3:4
+        cv2.imwrite(str(img), cv2.resize(cv2.imread(str(img)), (96, 128)))
+    rect = ["--imgsz", "128", "--variant", "n", "--workers", "0", "--batch", "2", "--no-cache", "--rect"]
+    assert main(["train", "--data", str(data), "--epochs", "1", *rect, "--project", str(tmp_path / "runs"),
+                 "--name", "r"]) == 0
+    assert "input 128x96 (HxW)" in capsys.readouterr().out
+    best = tmp_path / "runs" / "r" / "weights" / "best.pt"
+    assert torch.load(best, weights_only=True)["input_hw"] == [128, 96]
+    assert load_checkpoint(best).input_hw == (128, 96)
+    assert main(["train", "--data", str(data), "--epochs", "1", *rect, "--hyp-set", "mosaic=1",
+                 "--project", str(tmp_path / "runs"), "--name", "m"]) == 2
+    assert "mosaic needs a square" in capsys.readouterr().err
 
 
 def test_killed_run_resumes_without_gaps_or_repeats(tmp_path):

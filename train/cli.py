@@ -19,6 +19,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     a("--data", help="dataset folder holding data.yaml (or the data.yaml itself)")
     a("--epochs", type=int, help="number of epochs (default 100; with --resume: the saved value)")
     a("--imgsz", type=int, help="square input size in px (default 640)")
+    a("--rect", action="store_true", default=None,
+      help="non-square input: the images' aspect with long side imgsz (960x736 for 3:4 photos at 960); no mosaic")
     a("--batch", type=int, help="batch size per process (default: the hyp file's, 4 as in Table 1)")
     a("--variant", choices=["n", "s", "m", "l", "x"], help="model scale (default s)")
     a("--cfg", dest="model_yaml", help="model YAML (default train/yolov5s.yaml)")
@@ -58,8 +60,8 @@ def run(args: argparse.Namespace) -> int:
     from applepheno.train import train as T
     from applepheno.train.data import find_data_yaml
 
-    keys = ("epochs", "imgsz", "batch", "variant", "model_yaml", "hyp", "cos_lr", "device", "workers", "threads",
-            "cache", "project", "name", "exist_ok", "seed", "weights", "amp")
+    keys = ("epochs", "imgsz", "rect", "batch", "variant", "model_yaml", "hyp", "cos_lr", "device", "workers",
+            "threads", "cache", "project", "name", "exist_ok", "seed", "weights", "amp")
     given = {k: getattr(args, k) for k in keys}
     hyp_set = parse_hyp_set(args.hyp_set)
     if args.resume:

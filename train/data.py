@@ -5,8 +5,10 @@ a .txt list of image paths, or a list of either; relative to `path`), `names` (l
 The label of `.../images/<split>/x.jpg` is `.../labels/<split>/x.txt`: one `cls xc yc w h` row per object,
 normalised to the image size. A missing label file means an image without objects.
 
-Samples come out letterboxed to a square imgsz (gray 114 padding) as RGB uint8 CHW tensors; labels as rows
-(image index in batch, cls, xc, yc, w, h) normalised to imgsz, the layout YoloLoss expects.
+Samples come out letterboxed (gray 114 padding) to a square imgsz, or with `rect` to the imgsz-long,
+stride-rounded rectangle of the first image's aspect (`input_shape`: 960 x 736 for 3:4 portrait photos at
+960, a quarter fewer pixels than the square), as RGB uint8 CHW tensors; labels as rows
+(image index in batch, cls, xc, yc, w, h) normalised to the input's width and height, the layout YoloLoss expects.
 """
 
 from __future__ import annotations
@@ -139,19 +141,33 @@ def read_image(path: Path) -> np.ndarray:
     return img
 
 
-def letterbox(img: np.ndarray, size: int, color: int = PAD_COLOR,
+def input_shape(imgsz: int, rect: bool = False, sample: Path | None = None, stride: int = 32) -> tuple[int, int]:
+    """Network input (height, width): imgsz square, or with rect the sample image's aspect, long side imgsz,
+    short side rounded up to the stride."""
+    if not rect:
+        return imgsz, imgsz
+    if sample is None:
+        raise UserError("rect input needs a sample image for its aspect")
+    h, w = read_image(sample).shape[:2]
+    short = int(np.ceil(imgsz * min(h, w) / max(h, w) / stride) * stride)
+    return (imgsz, short) if h >= w else (short, imgsz)
+
+
+def letterbox(img: np.ndarray, size: int | tuple[int, int], color: int = PAD_COLOR,
               ) -> tuple[np.ndarray, float, tuple[int, int]]:
-    """Resize keeping aspect so the long side is `size`, pad to size x size.
+    """Resize keeping aspect to fit `size` (an int: square; or (height, width)), pad the rest.
 
     Returns the image, the scale and the (padx, pady) offset of the resized image.
     """
+    out_h, out_w = (size, size) if isinstance(size, int) else (int(size[0]), int(size[1]))
     h, w = img.shape[:2]
-    r = size / max(h, w)
+    r = min(out_h / h, out_w / w)
     if r != 1:
-        img = resize_keep_aspect(img, size)
+        new = (max(1, round(w * r)), max(1, round(h * r)))
+        img = cv2.resize(img, new, interpolation=cv2.INTER_AREA if r < 1 else cv2.INTER_LINEAR)
     h2, w2 = img.shape[:2]
-    padx, pady = (size - w2) // 2, (size - h2) // 2
-    out = np.full((size, size, 3), color, np.uint8)
+    padx, pady = (out_w - w2) // 2, (out_h - h2) // 2
+    out = np.full((out_h, out_w, 3), color, np.uint8)
     out[pady:pady + h2, padx:padx + w2] = img
     return out, r, (padx, pady)
 
@@ -182,9 +198,14 @@ class YoloDataset(torch.utils.data.Dataset):
     mosaic); with augment=False (validation) none is applied."""
 
     def __init__(self, files: list[Path], nc: int, imgsz: int = 640, augment: bool = False,
-                 hyp: dict | None = None, cache: bool = True, seed: int = 0):
+                 hyp: dict | None = None, cache: bool = True, seed: int = 0, shape: tuple[int, int] | None = None):
         self.files, self.nc, self.imgsz, self.augment = list(files), nc, imgsz, augment
+        self.shape = (int(shape[0]), int(shape[1])) if shape else (imgsz, imgsz)  # network input (h, w)
+        if max(self.shape) != imgsz:
+            raise UserError(f"input shape {self.shape}: its long side must be imgsz {imgsz}")
         self.hyp = hyp or {}
+        if augment and self.hyp.get("mosaic", 0.0) > 0 and self.shape[0] != self.shape[1]:
+            raise UserError("mosaic needs a square input: drop --rect or set mosaic=0")
         self.labels = [read_labels(label_path(f), nc) for f in self.files]
         self.seed = seed
         self.epoch = 0
@@ -216,18 +237,19 @@ class YoloDataset(torch.utils.data.Dataset):
         if self.augment:
             img = img.copy()
             augment_hsv(img, h.get("hsv_h", 0.0), h.get("hsv_s", 0.0), h.get("hsv_v", 0.0), rng)
-            s = self.imgsz
+            sh, sw = self.shape
             if rng.random() < h.get("fliplr", 0.0):
                 img = img[:, ::-1]
-                boxes[:, [0, 2]] = s - boxes[:, [2, 0]]
+                boxes[:, [0, 2]] = sw - boxes[:, [2, 0]]
             if rng.random() < h.get("flipud", 0.0):
                 img = img[::-1]
-                boxes[:, [1, 3]] = s - boxes[:, [3, 1]]
+                boxes[:, [1, 3]] = sh - boxes[:, [3, 1]]
         labels = torch.zeros((len(cls), 6))
         if len(cls):
-            s = float(self.imgsz)
+            sh, sw = self.shape
             labels[:, 1] = torch.from_numpy(cls)
-            xywh = np.concatenate(((boxes[:, :2] + boxes[:, 2:]) / 2, boxes[:, 2:] - boxes[:, :2]), 1) / s
+            xywh = np.concatenate(((boxes[:, :2] + boxes[:, 2:]) / 2, boxes[:, 2:] - boxes[:, :2]), 1)
+            xywh /= np.array([sw, sh, sw, sh], np.float32)
             labels[:, 2:] = torch.from_numpy(xywh.astype(np.float32))
         rgb = np.ascontiguousarray(img[:, :, ::-1].transpose(2, 0, 1))
         return torch.from_numpy(rgb), labels, str(self.files[i])
@@ -235,7 +257,7 @@ class YoloDataset(torch.utils.data.Dataset):
     def _letterboxed(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         img = self.load_resized(i)
         h, w = img.shape[:2]
-        out, _, (padx, pady) = letterbox(img, self.imgsz)
+        out, _, (padx, pady) = letterbox(img, self.shape)
         return out, self._boxes_px(i, w, h, padx, pady), self.labels[i][:, 0].copy()
 
     def _boxes_px(self, i: int, w: int, h: int, dx: float, dy: float) -> np.ndarray:

@@ -10,7 +10,8 @@ Checkpoint format (a dict saved with torch.save):
     model_yaml     dict: the resolved model YAML (nc, depth/width multiples of the variant, anchors, layers)
     state_dict     the model's weights: fp32 while training; fp16 (and the EMA weights) in a shipped file
     names          list[str] class names, index = class id
-    imgsz          int, the square training input size in px
+    imgsz          int, the training input's long side in px
+    input_hw       [height, width] of the training and validation input (absent in old files: imgsz square)
     epoch          int, the last completed epoch (0-based); -1 in a checkpoint saved before any epoch
     best_fitness   float, best 0.1*mAP@0.5 + 0.9*mAP@0.5:0.95 so far
     optimizer      the SGD state_dict while training; None in a shipped file
@@ -326,6 +327,7 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> Mod
     sd = ema["state_dict"] if ema else ckpt["state_dict"]
     model.load_state_dict({k: v.float() for k, v in sd.items()})
     model.imgsz = int(ckpt.get("imgsz", 640))
+    model.input_hw = tuple(int(v) for v in ckpt.get("input_hw") or (model.imgsz, model.imgsz))
     return model.to(device).eval()
 
 

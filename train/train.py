@@ -35,7 +35,14 @@ from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
 
 from applepheno.errors import UserError
-from applepheno.train.data import YoloDataset, batch_to_float, collate, load_data_config, seed_worker
+from applepheno.train.data import (
+    YoloDataset,
+    batch_to_float,
+    collate,
+    input_shape,
+    load_data_config,
+    seed_worker,
+)
 from applepheno.train.loss import YoloLoss
 from applepheno.train.model import (
     DEFAULT_YAML,
@@ -60,6 +67,7 @@ class TrainConfig:
     data: str = ""  # dataset folder with data.yaml, or the YAML
     epochs: int = 100
     imgsz: int = 640
+    rect: bool = False  # non-square input: the images' aspect, long side imgsz (data.input_shape)
     batch: int | None = None  # None: the hyp file's `batch` (Table 1: 4)
     variant: str = "s"  # n, s, m, l, x scale of the model YAML
     model_yaml: str = str(DEFAULT_YAML)
@@ -211,13 +219,14 @@ def cpu_has_native_bf16() -> bool:
 
 
 def make_checkpoint(model: nn.Module, ema: ModelEMA, optimizer, cfg: TrainConfig, hyp: dict, epoch: int,
-                    best_fitness: float) -> dict:
+                    best_fitness: float, input_hw: tuple[int, int]) -> dict:
     net = unwrap(model)
     return {
         "model_yaml": net.yaml,
         "state_dict": {k: v.detach().cpu().contiguous().clone() for k, v in net.state_dict().items()},
         "names": list(net.names),
         "imgsz": cfg.imgsz,
+        "input_hw": list(input_hw),
         "epoch": epoch,
         "best_fitness": float(best_fitness),
         "optimizer": optimizer.state_dict(),
@@ -294,13 +303,16 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
             truncate_results(save_dir / "results.csv", ckpt["epoch"])
 
     # data: every epoch a fresh permutation seeded by (seed, epoch), so a resumed run sees the same order
-    train_ds = YoloDataset(data.train, data.nc, cfg.imgsz, augment=True, hyp=hyp, cache=cfg.cache, seed=cfg.seed)
+    input_hw = input_shape(cfg.imgsz, cfg.rect, data.train[0])
+    train_ds = YoloDataset(data.train, data.nc, cfg.imgsz, augment=True, hyp=hyp, cache=cfg.cache, seed=cfg.seed,
+                           shape=input_hw)
     sampler = DistributedSampler(train_ds, num_replicas=world, rank=max(rank, 0), shuffle=True, seed=cfg.seed)
     workers = min(cfg.workers, os.cpu_count() or 1)
     loader = DataLoader(train_ds, batch_size=batch, sampler=sampler, num_workers=workers, collate_fn=collate,
                         worker_init_fn=seed_worker, pin_memory=device.type == "cuda", drop_last=False,
                         persistent_workers=workers > 0)
-    val_loader = make_loader(data.val, data.nc, cfg.imgsz, cfg.val_batch, workers, cache=cfg.cache) \
+    val_loader = make_loader(data.val, data.nc, cfg.imgsz, cfg.val_batch, workers, cache=cfg.cache,
+                             shape=input_hw) \
         if main_proc else None
     if world > 1:
         model = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
@@ -316,7 +328,8 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
     bad_batches = 0
     if main_proc:
         precision = f"{str(amp_dtype).replace('torch.', '')} autocast" if use_amp else "fp32"
-        print(f"{len(train_ds)} train / {len(data.val)} val images, imgsz {cfg.imgsz}, batch {batch} x {world} "
+        print(f"{len(train_ds)} train / {len(data.val)} val images, input {input_hw[0]}x{input_hw[1]} (HxW), "
+              f"batch {batch} x {world} "
               f"(accumulate {accumulate} -> nominal {nbs}), {cfg.epochs} epochs, device {device}, "
               f"{precision}, {'cosine' if cfg.cos_lr else 'linear'} lr, {nl} levels")
         if start_epoch >= cfg.epochs:
@@ -381,7 +394,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
             append_result(save_dir / "results.csv", row)
             improved = fit > best_fitness or epoch == 0
             best_fitness = max(best_fitness, fit)
-            state = make_checkpoint(model, ema, optimizer, cfg, hyp, epoch, best_fitness)
+            state = make_checkpoint(model, ema, optimizer, cfg, hyp, epoch, best_fitness, input_hw)
             if improved:
                 save_checkpoint(state, wdir / "best.pt")
             save_checkpoint(state, wdir / "last.pt")
@@ -401,7 +414,7 @@ def finish(save_dir: Path, data, cfg: TrainConfig, device: torch.device, nms: Nm
     wdir = save_dir / "weights"
     plot_results(save_dir / "results.csv", save_dir / "results.png")
     best = load_checkpoint(wdir / "best.pt", device)
-    loader = make_loader(data.val, data.nc, cfg.imgsz, cfg.val_batch, 0)
+    loader = make_loader(data.val, data.nc, cfg.imgsz, cfg.val_batch, 0, shape=best.input_hw)
     metrics, _ = evaluate(best, loader, device, nms)
     table = format_metrics(metrics, nms)
     (save_dir / "val_best.txt").write_text(f"{wdir / 'best.pt'} on {data.yaml_path} (val split)\n{table}\n")

@@ -15,7 +15,7 @@ from tqdm import tqdm
 
 from applepheno.errors import UserError
 from applepheno.train.boxes import xywh_to_xyxy
-from applepheno.train.data import YoloDataset, batch_to_float, collate, load_data_config
+from applepheno.train.data import YoloDataset, batch_to_float, collate, input_shape, load_data_config
 from applepheno.train.metrics import DetectionMetrics, compute_metrics
 from applepheno.train.model import Model, load_checkpoint, unwrap
 from applepheno.train.postprocess import decode, non_max_suppression
@@ -81,8 +81,8 @@ def format_metrics(m: DetectionMetrics, nms: NmsSettings | None = None) -> str:
 
 
 def make_loader(files: list[Path], nc: int, imgsz: int, batch: int, workers: int = 0,
-                cache: bool = False) -> torch.utils.data.DataLoader:
-    ds = YoloDataset(files, nc, imgsz, augment=False, cache=cache)
+                cache: bool = False, shape: tuple[int, int] | None = None) -> torch.utils.data.DataLoader:
+    ds = YoloDataset(files, nc, imgsz, augment=False, cache=cache, shape=shape)
     return torch.utils.data.DataLoader(ds, batch_size=batch, shuffle=False, num_workers=workers,
                                        collate_fn=collate, persistent_workers=False)
 
@@ -96,7 +96,11 @@ def run_val(weights: str | Path, data: str | Path, imgsz: int | None = None, bat
         raise UserError(f"{cfg.yaml_path}: {cfg.nc} classes but {weights} was trained for {model.nc}")
     if cfg.names != model.names[:cfg.nc]:
         print(f"warning: dataset names {cfg.names} differ from the model's {model.names}; using class ids")
-    imgsz = imgsz or model.imgsz
-    loader = make_loader(getattr(cfg, split), cfg.nc, imgsz, batch, workers)
+    files = getattr(cfg, split)
+    if imgsz is None:  # the input the model was validated at in training
+        imgsz, shape = max(model.input_hw), model.input_hw
+    else:
+        shape = input_shape(imgsz, model.input_hw[0] != model.input_hw[1], files[0] if files else None)
+    loader = make_loader(files, cfg.nc, imgsz, batch, workers, shape=shape)
     metrics, _ = evaluate(model, loader, torch.device(device), nms, progress=True)
     return metrics
