@@ -22,7 +22,7 @@ from applepheno.errors import UserError
 REPO = Path(__file__).resolve().parents[1]
 SECTIONS = ("floor", "detect", "int8", "decode", "tree", "sim", "accuracy")
 TIMED = ("floor", "detect", "decode", "tree", "sim")  # sections whose figures a busy machine distorts
-SIZES = [(640, 640), (640, 480)]  # (H, W); 640x480 is the photos' portrait 3:4
+SIZES = [(640, 640), (640, 480)]  # (H, W); 640x480 is the photos' portrait 3:4; plus the shipped model's own
 INT8_SIZE = (640, 480)
 CALIB_SEED, VAL_SEED, PAIR_SEED = 9001, 9002, 1
 
@@ -127,13 +127,28 @@ class Bench:
         if self._models is None:
             from applepheno.bench.models import prepare_models
 
-            self._models = {m.size_label: m for m in prepare_models(self.cache, SIZES, checkpoint=self.args.checkpoint,
-                                                                    log=_log)}
+            self._models = {m.size_label: m for m in prepare_models(self.cache, self.sizes,
+                                                                    checkpoint=self.args.checkpoint, log=_log)}
         return self._models
+
+    @property
+    def own_size(self) -> str:
+        """The input the device runs the benchmarked weights at (640x480 for random weights)."""
+        from applepheno.bench.models import own_input_hw
+
+        hw = own_input_hw(self.args.checkpoint) or (640, 480)
+        if hw[0] == hw[1]:  # trained square: the device letterboxes a 3:4 photo; 3:4 is the fair input
+            hw = (hw[0], hw[0] * 3 // 4 // 32 * 32)
+        return f"{hw[0]}x{hw[1]}"
+
+    @property
+    def sizes(self) -> list[tuple[int, int]]:
+        own = tuple(int(v) for v in self.own_size.split("x"))
+        return SIZES + ([own] if own not in SIZES else [])
 
     def model_info(self) -> dict:
         first = next(iter(self.models.values()))
-        return {"weights": first.weights, "random_weights": first.random_weights,
+        return {"weights": first.weights, "random_weights": first.random_weights, "own_size": self.own_size,
                 "files": {k: m.as_dict() for k, m in self.models.items()}}
 
     def int8(self) -> dict:
@@ -251,7 +266,7 @@ class Bench:
     def tree(self) -> dict:
         from applepheno.bench.whole_tree import measure_tree
 
-        m = self.models["640x480"]
+        m = self.models[self.own_size]
         phones = {}
         for phone in self.s.phones:
             try:

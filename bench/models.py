@@ -57,15 +57,33 @@ def _load_weights(checkpoint: Path | None):
     return Model(nc=len(NAMES), names=NAMES, verbose=False).eval()
 
 
-def prepare_models(cache_dir: str | Path, sizes: list[tuple[int, int]], with_pnnx: bool = True,
-                   checkpoint: str | Path | None = None, log=print) -> list[BenchModel]:
-    """Export (or reuse) ONNX + our NCNN (+ pnnx NCNN) at each (H, W); runs torch only when exporting."""
-    cache_dir = Path(cache_dir)
+def resolve_checkpoint(checkpoint: str | Path | None) -> Path | None:
+    """The given checkpoint, else the shipped one if present, else None (random weights)."""
     ckpt = Path(checkpoint) if checkpoint else (SHIPPED_CHECKPOINT if SHIPPED_CHECKPOINT.is_file() else None)
     if ckpt is not None and not ckpt.is_file():
         from applepheno.errors import UserError
 
         raise UserError(f"{ckpt}: checkpoint not found")
+    return ckpt
+
+
+def own_input_hw(checkpoint: str | Path | None) -> tuple[int, int] | None:
+    """The (H, W) a checkpoint was trained and validated at: the size the device runs it at."""
+    ckpt = resolve_checkpoint(checkpoint)
+    if ckpt is None:
+        return None
+    from applepheno.train.model import read_checkpoint
+
+    c = read_checkpoint(ckpt)
+    size = int(c.get("imgsz", 640))
+    return tuple(int(v) for v in (c.get("input_hw") or (size, size)))
+
+
+def prepare_models(cache_dir: str | Path, sizes: list[tuple[int, int]], with_pnnx: bool = True,
+                   checkpoint: str | Path | None = None, log=print) -> list[BenchModel]:
+    """Export (or reuse) ONNX + our NCNN (+ pnnx NCNN) at each (H, W); runs torch only when exporting."""
+    cache_dir = Path(cache_dir)
+    ckpt = resolve_checkpoint(checkpoint)
     tag = f"{ckpt.stem}-{_fingerprint(ckpt)}" if ckpt else f"yolov5s-random-seed{RANDOM_SEED}"
     stem = ckpt.stem if ckpt else "yolov5s-random"
     out, model = [], None

@@ -70,6 +70,17 @@ def targets(results: dict) -> list[dict]:
                                                         if acc.get("random_weights") else ""))
         out.append({"target": "int8 detection under 30 ms with mAP@0.5 within 1 point",
                     "value": f"{i8:.1f} ms; {acc_txt}", "met": met})
+    own = (results.get("model") or {}).get("own_size")
+    if own and own != size:
+        rows = [(r["label"], r["net"]["median_ms"]) for r in det.values()
+                if r.get("size") == own and "net" in r and "int8" not in r["label"]]
+        if rows:
+            label, best = min(rows, key=lambda x: x[1])
+            ncnn = med("ncnn (our files)", own)
+            out.append({"target": f"the shipped detector at its own input {own}: under the paper's 190 ms "
+                                  "(best fp32 backend)",
+                        "value": f"{label}: {best:.1f} ms" + (f"; ncnn (our files) {ncnn:.1f} ms" if ncnn else ""),
+                        "met": best < 190.0})
     inter = ((results.get("detect") or {}).get("ours_vs_pnnx") or {}).get("sizes", {})
     for sz in ("640x640", "640x480"):
         if sz in inter:  # interleaved in one process: the fairer comparison
