@@ -31,12 +31,14 @@ demo: $(STAMP)
 
 # The simulator set is generated when missing; --paper-augment materialises the paper's 1200-image split.
 # On a CPU, one torch thread per process trains fastest (OMP spin-waiting hurts on a shared machine).
+# RECT=1 trains at the photos' aspect; INIT=W starts from W's weights (the shipped model: 640 px, then
+# a 960 px fine-tune: models/yolov5s-apple-training/COMMAND*.txt).
 VARIANT ?= s
 THREADS ?= 1
 train: $(STAMP)
-	test -f $(DATA)/data.yaml || $(BIN)/applepheno sim dataset --images 300 --seed 1 --out $(DATA)
+	test -f $(DATA)/data.yaml || $(BIN)/applepheno sim dataset --images 300 --seed 1 --out $(DATA) --imgsz $(IMGSZ)
 	OMP_NUM_THREADS=$(THREADS) $(BIN)/applepheno train --data $(DATA) --paper-augment --variant $(VARIANT) \
-		--epochs $(EPOCHS) --imgsz $(IMGSZ) --threads $(THREADS)
+		--epochs $(EPOCHS) --imgsz $(IMGSZ) --threads $(THREADS) $(if $(RECT),--rect) $(if $(INIT),--weights $(INIT))
 
 export-ncnn: $(STAMP)
 	$(BIN)/applepheno export ncnn --weights $(WEIGHTS) --out $(NCNN_OUT) --pnnx

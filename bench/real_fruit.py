@@ -49,7 +49,8 @@ def tiled_dataset(n: int, out: Path, size_px: int = 640) -> Path:
     return yaml_path
 
 
-def fruit_ap50(weights: str, data_yaml: Path, imgsz: int = 640) -> tuple[float, int]:
+def fruit_ap50(weights: str, data_yaml: Path, imgsz: int | None = None) -> tuple[float, int]:
+    """Fruit AP@0.5 at imgsz square (default: the model's training size; the tiles are square)."""
     import torch
 
     from applepheno.train.data import load_data_config
@@ -58,7 +59,7 @@ def fruit_ap50(weights: str, data_yaml: Path, imgsz: int = 640) -> tuple[float, 
 
     model = load_checkpoint(weights, device="cpu")
     data = load_data_config(data_yaml)
-    loader = make_loader(data.val, data.nc, imgsz, 8, 0, cache=False)
+    loader = make_loader(data.val, data.nc, imgsz or model.imgsz, 8, 0, cache=False)
     with torch.no_grad():
         metrics, _ = evaluate(model, loader, torch.device("cpu"), NmsSettings())
     return float(metrics.ap[0, 0]), len(data.val)
@@ -69,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--weights", required=True, help="checkpoint from applepheno train")
     p.add_argument("--tiles", type=int, nargs="+", default=[1, 2, 3, 4], help="n of the n x n tilings")
     a = p.parse_args(argv)
-    print("| photos per 640 px image | apple size | images | fruit AP@0.5 |\n|---|---|---|---|")
+    print("| photos per network input | apple size | images | fruit AP@0.5 |\n|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for n in a.tiles:
             ap, count = fruit_ap50(a.weights, tiled_dataset(n, Path(tmp) / f"tiles{n}"))
