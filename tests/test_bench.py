@@ -250,3 +250,12 @@ def test_targets_pick_the_best_backend_and_judge_each_target():
     assert i8["met"] is None  # fast enough, but random weights say nothing about accuracy
     md = report.markdown(results)
     assert "| onnxruntime int8 | 640x480 |" in md and "## Targets" in md
+    # the shipped model's own input gets its own target against the paper's 190 ms
+    assert not any("its own input" in x["target"] for x in report.targets(results))
+    results["model"] = {"own_size": "960x736"}
+    rows.update({f"{r['label']}|{r['size']}": r for r in (_row("onnxruntime fp32", "960x736", 150.0),
+                                                          _row("ncnn (our files)", "960x736", 240.0))})
+    own = next(x for x in report.targets(results) if "its own input 960x736" in x["target"])
+    assert own["met"] is True and own["value"] == "onnxruntime fp32: 150.0 ms; ncnn (our files) 240.0 ms"
+    rows["onnxruntime fp32|960x736"] = _row("onnxruntime fp32", "960x736", 200.0)
+    assert next(x for x in report.targets(results) if "its own input" in x["target"])["met"] is False
