@@ -7,7 +7,7 @@ normalised to the image size. A missing label file means an image without object
 
 Samples come out letterboxed (gray 114 padding) to a square imgsz, or with `rect` to the imgsz-long,
 stride-rounded rectangle of the first image's aspect (`input_shape`: 960 x 736 for 3:4 portrait photos at
-960, a quarter fewer pixels than the square), as RGB uint8 CHW tensors; labels as rows
+960, 23 % fewer pixels than the square), as RGB uint8 CHW tensors; labels as rows
 (image index in batch, cls, xc, yc, w, h) normalised to the input's width and height, the layout YoloLoss expects.
 """
 
