@@ -1,6 +1,6 @@
 format: applepheno-detector/1
 names: [fruit, graft, trunk, whole_tree]
-input_size: [640, 640]
+input_size: [960, 736]
 strides: [8, 16, 32]
 anchors:
 - [10, 13, 16, 30, 33, 23]

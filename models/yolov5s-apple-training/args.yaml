@@ -1,13 +1,17 @@
-data: /work/main/data/sim300-paper/data.yaml
-epochs: 40
-imgsz: 640
+data: /work/main/data/sim300-960-paper/data.yaml
+epochs: 20
+imgsz: 960
+rect: true
 batch: 8
 variant: s
 model_yaml: /work/main/train/yolov5s.yaml
 hyp: /work/main/train/hyp.paper.yaml
 hyp_set:
   nbs: '16'
+  lr0: '0.004'
+  lrf: '0.1'
   warmup_epochs: '1.0'
+  warmup_bias_lr: '0.01'
   fliplr: '0.5'
   hsv_h: '0.015'
   hsv_s: '0.7'
@@ -18,22 +22,22 @@ workers: 0
 threads: 1
 cache: true
 project: /work/main/runs/train
-name: shipped-s
+name: s960
 exist_ok: true
 seed: 0
 val_batch: 8
-weights: ''
+weights: /work/main/models/yolov5s-apple.pt
 amp: auto
 hyp_resolved:
-  lr0: 0.01
-  lrf: 0.01
+  lr0: 0.004
+  lrf: 0.1
   momentum: 0.937
   weight_decay: 0.0005
   batch: 4
   nbs: 16
   warmup_epochs: 1.0
   warmup_momentum: 0.8
-  warmup_bias_lr: 0.1
+  warmup_bias_lr: 0.01
   box: 0.05
   cls: 0.5
   cls_pw: 1.0
