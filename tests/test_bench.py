@@ -259,3 +259,17 @@ def test_targets_pick_the_best_backend_and_judge_each_target():
     assert own["met"] is True and own["value"] == "onnxruntime fp32: 150.0 ms; ncnn (our files) 240.0 ms"
     rows["onnxruntime fp32|960x736"] = _row("onnxruntime fp32", "960x736", 200.0)
     assert next(x for x in report.targets(results) if "its own input" in x["target"])["met"] is False
+
+
+def test_size_recall_sorts_detections_into_kinds():
+    from applepheno.bench.size_recall import _count_kinds
+
+    gt = np.array([[0, 0, 10, 20], [0, 20, 10, 40]], float)
+    dets = np.array([[0, 0, 10, 20, 0.9, 2],     # matches section 1
+                     [0, 1, 10, 21, 0.8, 2],     # section 1 again
+                     [0, 10, 10, 30, 0.7, 2],    # half a section off: IoU 1/3 with either
+                     [50, 50, 60, 70, 0.6, 2],   # nowhere near
+                     [0, 20, 10, 40, 0.5, 2]])   # matches section 2
+    kinds = {"true positive": 0, "duplicate": 0, "misplaced": 0, "elsewhere": 0}
+    _count_kinds(gt, dets, kinds)
+    assert kinds == {"true positive": 2, "duplicate": 1, "misplaced": 1, "elsewhere": 1}
