@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 SECTIONS = ("floor", "detect", "int8", "decode", "tree", "sim", "accuracy")
 TIMED = ("floor", "detect", "decode", "tree", "sim")  # sections whose figures a busy machine distorts
 SIZES = [(640, 640), (640, 480)]  # (H, W); 640x480 is the photos' portrait 3:4; plus the shipped model's own
-INT8_SIZE = (640, 480)
+INT8_SIZE = (640, 480)  # issue 5's int8 speed target; the accuracy check runs at the model's own input
 CALIB_SEED, VAL_SEED, PAIR_SEED = 9001, 9002, 1
 
 
@@ -120,7 +120,7 @@ class Bench:
         self.s = Settings.make(args.quick)
         self.cache = Path(args.cache)
         self._models = None
-        self._int8 = None
+        self._int8: dict[str, dict] = {}
 
     @property
     def models(self):
@@ -151,12 +151,16 @@ class Bench:
         return {"weights": first.weights, "random_weights": first.random_weights, "own_size": self.own_size,
                 "files": {k: m.as_dict() for k, m in self.models.items()}}
 
-    def int8(self) -> dict:
-        """Quantize the INT8_SIZE export once (cached beside the export)."""
-        if self._int8 is None:
+    def int8_sizes(self) -> list[str]:
+        return list(dict.fromkeys([f"{INT8_SIZE[0]}x{INT8_SIZE[1]}", self.own_size]))
+
+    def int8(self, size: str | None = None) -> dict:
+        """Quantize the export at `size` (default: the model's own input) once, cached beside the export."""
+        size = size or self.own_size
+        if size not in self._int8:
             from applepheno.bench.harness import run_isolated
 
-            m = self.models[f"{INT8_SIZE[0]}x{INT8_SIZE[1]}"]
+            m = self.models[size]
             n = self.s.calib_images
             out_dir = Path(m.ours).parent / f"int8-calib{n}"
             try:
@@ -174,11 +178,11 @@ class Bench:
             import yaml
 
             meta = yaml.safe_load(side.read_text())
-            self._int8 = {"sidecar": str(side), "onnx": str(side.parent / meta["files"]["onnx"]),
-                          "quantization": meta.get("quantization", {}),
-                          "calibration_images": meta.get("quantization", {}).get("calibration_images"),
-                          "calibration_source": source, "size": f"{INT8_SIZE[0]}x{INT8_SIZE[1]}"}
-        return self._int8
+            self._int8[size] = {"sidecar": str(side), "onnx": str(side.parent / meta["files"]["onnx"]),
+                                "quantization": meta.get("quantization", {}),
+                                "calibration_images": meta.get("quantization", {}).get("calibration_images"),
+                                "calibration_source": source, "size": size}
+        return self._int8[size]
 
     def floor(self) -> dict:
         from applepheno.bench.floor import FLOP_CONVENTION, floor_ms, measure_sgemm, onnx_macs
@@ -200,12 +204,13 @@ class Bench:
                         DetectConfig("opencv dnn fp32", "opencv", m.ours, sz, spec.files["onnx"])]
             if m.pnnx:
                 configs.append(DetectConfig("ncnn (pnnx files)", "ncnn", m.pnnx, sz, f"pnnx/{Path(m.pnnx).stem}.bin"))
-        try:
-            q = self.int8()
-            configs.append(DetectConfig("onnxruntime int8", "onnxruntime", q["sidecar"], q["size"],
-                                        Path(q["onnx"]).name))
-        except Exception as exc:  # noqa: BLE001 - the fp32 figures stand without int8
-            _log(f"bench: int8 model unavailable: {exc}")
+        for size in self.int8_sizes():
+            try:
+                q = self.int8(size)
+                configs.append(DetectConfig("onnxruntime int8", "onnxruntime", q["sidecar"], q["size"],
+                                            Path(q["onnx"]).name))
+            except Exception as exc:  # noqa: BLE001 - the fp32 figures stand without int8
+                _log(f"bench: int8 model at {size} unavailable: {exc}")
         rows = run_rounds(configs, self.args.threads, self.s.runs, self.s.warmup, self.s.rounds, self.s.call_runs,
                           max_s=self.args.max_config_s, omp_wait=self.args.omp_wait, log=_log)
         add_ratios(rows, (floor_section or {}).get("floor_ms", {}))

@@ -65,9 +65,10 @@ def targets(results: dict) -> list[dict]:
         drop = acc.get("drop_points")
         ok_acc = None if drop is None or acc.get("random_weights") else drop <= 1.0
         met = False if i8 >= 30.0 else ok_acc  # None: fast enough, accuracy not (meaningfully) measured
+        acc_size = (results.get("int8") or {}).get("size")
         acc_txt = ("mAP not measured" if drop is None else
-                   f"mAP@0.5 drop {drop:.2f} points" + (" (random weights: meaningless)"
-                                                        if acc.get("random_weights") else ""))
+                   f"mAP@0.5 drop {drop:.2f} points" + (f" at {acc_size}" if acc_size and acc_size != size else "")
+                   + (" (random weights: meaningless)" if acc.get("random_weights") else ""))
         out.append({"target": "int8 detection under 30 ms with mAP@0.5 within 1 point",
                     "value": f"{i8:.1f} ms; {acc_txt}", "met": met})
     own = (results.get("model") or {}).get("own_size")
@@ -81,6 +82,10 @@ def targets(results: dict) -> list[dict]:
                                   "(best fp32 backend)",
                         "value": f"{label}: {best:.1f} ms" + (f"; ncnn (our files) {ncnn:.1f} ms" if ncnn else ""),
                         "met": best < 190.0})
+            own_i8 = med("onnxruntime int8", own)
+            if own_i8 is not None:
+                out.append({"target": f"int8 at the shipped input {own}: faster than its best fp32 backend",
+                            "value": f"{own_i8:.1f} vs {best:.1f} ms ({label})", "met": own_i8 < best})
     inter = ((results.get("detect") or {}).get("ours_vs_pnnx") or {}).get("sizes", {})
     for sz in ("640x640", "640x480"):
         if sz in inter:  # interleaved in one process: the fairer comparison

@@ -257,6 +257,12 @@ def test_targets_pick_the_best_backend_and_judge_each_target():
                                                           _row("ncnn (our files)", "960x736", 240.0))})
     own = next(x for x in report.targets(results) if "its own input 960x736" in x["target"])
     assert own["met"] is True and own["value"] == "onnxruntime fp32: 150.0 ms; ncnn (our files) 240.0 ms"
+    rows["onnxruntime int8|960x736"] = _row("onnxruntime int8", "960x736", 60.0)
+    own_i8 = next(x for x in report.targets(results) if x["target"].startswith("int8 at the shipped input"))
+    assert own_i8["met"] is True and own_i8["value"] == "60.0 vs 150.0 ms (onnxruntime fp32)"
+    results["int8"]["size"] = "960x736"  # the accuracy was checked at the shipped input
+    assert "drop 0.40 points at 960x736" in next(x for x in report.targets(results)
+                                                 if x["target"].startswith("int8 detection"))["value"]
     rows["onnxruntime fp32|960x736"] = _row("onnxruntime fp32", "960x736", 200.0)
     assert next(x for x in report.targets(results) if "its own input" in x["target"])["met"] is False
 
