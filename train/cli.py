@@ -18,7 +18,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     a = parser.add_argument
     a("--data", help="dataset folder holding data.yaml (or the data.yaml itself)")
     a("--epochs", type=int, help="number of epochs (default 100; with --resume: the saved value)")
-    a("--imgsz", type=int, help="square input size in px (default 640)")
+    a("--imgsz", type=int, help="input size in px: the square's side, or the long side with --rect (default 640)")
     a("--rect", action="store_true", default=None,
       help="non-square input: the images' aspect with long side imgsz (960x736 for 3:4 photos at 960); no mosaic")
     a("--batch", type=int, help="batch size per process (default: the hyp file's, 4 as in Table 1)")
