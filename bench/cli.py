@@ -8,6 +8,7 @@ and time. Everything the benchmarks generate (exports, renders, int8 models) is 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import shlex
 import sys
@@ -131,7 +132,7 @@ class Bench:
                                                                     checkpoint=self.args.checkpoint, log=_log)}
         return self._models
 
-    @property
+    @functools.cached_property
     def own_size(self) -> str:
         """The input the device runs the benchmarked weights at (640x480 for random weights)."""
         from applepheno.bench.models import own_input_hw

@@ -72,11 +72,9 @@ def own_input_hw(checkpoint: str | Path | None) -> tuple[int, int] | None:
     ckpt = resolve_checkpoint(checkpoint)
     if ckpt is None:
         return None
-    from applepheno.train.model import read_checkpoint
+    from applepheno.train.model import checkpoint_input_hw, read_checkpoint
 
-    c = read_checkpoint(ckpt)
-    size = int(c.get("imgsz", 640))
-    return tuple(int(v) for v in (c.get("input_hw") or (size, size)))
+    return checkpoint_input_hw(read_checkpoint(ckpt))
 
 
 def prepare_models(cache_dir: str | Path, sizes: list[tuple[int, int]], with_pnnx: bool = True,

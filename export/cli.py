@@ -10,11 +10,9 @@ from applepheno.errors import UserError
 
 def _imgsz(values: list[int] | None, weights: Path) -> tuple[int, int]:
     if not values:  # the input the checkpoint was trained and validated at
-        from applepheno.train.model import read_checkpoint
+        from applepheno.train.model import checkpoint_input_hw, read_checkpoint
 
-        ckpt = read_checkpoint(weights)
-        size = int(ckpt.get("imgsz", 640))
-        return tuple(int(v) for v in ckpt.get("input_hw") or (size, size))
+        return checkpoint_input_hw(read_checkpoint(weights))
     if len(values) == 1:
         return values[0], values[0]
     if len(values) == 2:

@@ -319,6 +319,12 @@ def read_checkpoint(path: str | Path) -> dict:
     return ckpt
 
 
+def checkpoint_input_hw(ckpt: dict) -> tuple[int, int]:
+    """(height, width) a checkpoint dict was trained and validated at; older files: imgsz square."""
+    size = int(ckpt.get("imgsz", 640))
+    return tuple(int(v) for v in ckpt.get("input_hw") or (size, size))
+
+
 def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> Model:
     """The fp32 model of a checkpoint in eval mode, EMA weights preferred (see the module docstring)."""
     ckpt = read_checkpoint(path)
@@ -327,7 +333,7 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> Mod
     sd = ema["state_dict"] if ema else ckpt["state_dict"]
     model.load_state_dict({k: v.float() for k, v in sd.items()})
     model.imgsz = int(ckpt.get("imgsz", 640))
-    model.input_hw = tuple(int(v) for v in ckpt.get("input_hw") or (model.imgsz, model.imgsz))
+    model.input_hw = checkpoint_input_hw(ckpt)
     return model.to(device).eval()
 
 
