@@ -350,3 +350,16 @@ def test_cli_export_onnx_with_checkpoint_and_non_square_size(tmp_path, capsys):
     assert read_spec(tmp_path / "o" / "w.yaml").input_hw == (320, 320)  # older files: imgsz square
     assert cli_main(["export", "onnx", "--weights", str(tmp_path / "none.pt"), "--out", str(tmp_path)]) == 2
     assert "none.pt" in capsys.readouterr().err
+
+
+def test_shipped_files_run_at_the_input_the_checkpoint_was_trained_at():
+    from applepheno.train.model import checkpoint_input_hw, read_checkpoint
+
+    root = Path(__file__).resolve().parents[1] / "models"
+    spec = read_spec(root / "yolov5s-apple.yaml")
+    ckpt = read_checkpoint(root / "yolov5s-apple.pt")
+    assert spec.input_hw == checkpoint_input_hw(ckpt)
+    assert spec.names == list(ckpt["names"])
+    # the exported graph takes that input, too
+    dims = onnx.load(str(spec.file("onnx")), load_external_data=False).graph.input[0].type.tensor_type.shape.dim
+    assert [d.dim_value for d in dims][2:] == list(spec.input_hw)
