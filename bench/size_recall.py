@@ -29,12 +29,10 @@ def size_recall(weights: str, data: str, conf: float = 0.25, bins_px: tuple[floa
     `kinds_class` (empty without it)."""
     import torch
 
-    from applepheno.train.boxes import xywh_to_xyxy
-    from applepheno.train.data import batch_to_float, load_data_config
+    from applepheno.train.data import load_data_config
     from applepheno.train.metrics import box_iou_np
     from applepheno.train.model import load_checkpoint
-    from applepheno.train.postprocess import decode, non_max_suppression
-    from applepheno.train.val import make_loader
+    from applepheno.train.val import NmsSettings, make_loader, predictions
 
     model = load_checkpoint(weights, "cpu")
     cfg = load_data_config(data)
@@ -43,28 +41,20 @@ def size_recall(weights: str, data: str, conf: float = 0.25, bins_px: tuple[floa
     found: dict[int, list[tuple[float, float]]] = {c: [] for c in range(cfg.nc)}
     kinds = {"true positive": 0, "duplicate": 0, "misplaced": 0, "elsewhere": 0}
     kc = cfg.names.index(kinds_class) if kinds_class else -1
-    with torch.no_grad():
-        for imgs, targets, _ in loader:
-            x = batch_to_float(imgs, torch.device("cpu"))
-            dets = non_max_suppression(decode(model(x), model.anchors_px, model.stride), conf, 0.6,
-                                       multi_label=False, max_det=300)
-            h, w = x.shape[-2:]
-            scale = torch.tensor([w, h, w, h], dtype=torch.float32)
-            for k, det in enumerate(dets):
-                t = targets[targets[:, 0] == k]
-                gt = xywh_to_xyxy(t[:, 2:6] * scale).numpy()
-                gcls = t[:, 1].numpy().astype(int)
-                det = det.numpy()
-                for c in range(cfg.nc):
-                    g, p = gt[gcls == c], det[det[:, 5] == c]
-                    if not len(g):
-                        continue
-                    best = box_iou_np(g, p[:, :4]).max(1) if len(p) else np.zeros(len(g))
-                    # the image's long side is the letterbox's long side (the photo fills it)
-                    size = np.maximum(g[:, 2] - g[:, 0], g[:, 3] - g[:, 1]) * 640.0 / long_side
-                    found[c] += list(zip(size.tolist(), best.tolist()))
-                    if c == kc:
-                        _count_kinds(g, p[np.argsort(-p[:, 4])], kinds)
+    nms = NmsSettings(conf_thres=conf, multi_label=False)
+    for _, _, pairs in predictions(model, loader, torch.device("cpu"), nms):
+        for det, labels in pairs:
+            gcls, gt = labels[:, 0].astype(int), labels[:, 1:5]
+            for c in range(cfg.nc):
+                g, p = gt[gcls == c], det[det[:, 5] == c]
+                if not len(g):
+                    continue
+                best = box_iou_np(g, p[:, :4]).max(1) if len(p) else np.zeros(len(g))
+                # the image's long side is the letterbox's long side (the photo fills it)
+                size = np.maximum(g[:, 2] - g[:, 0], g[:, 3] - g[:, 1]) * 640.0 / long_side
+                found[c] += list(zip(size.tolist(), best.tolist()))
+                if c == kc:
+                    _count_kinds(g, p[np.argsort(-p[:, 4])], kinds)
     rows = []
     for c, pairs in found.items():
         a = np.array(pairs).reshape(-1, 2)

@@ -34,6 +34,27 @@ class NmsSettings:
 
 
 @torch.no_grad()
+def predictions(net: Model, loader: torch.utils.data.DataLoader, device: torch.device,
+                nms: NmsSettings = NmsSettings(), progress: bool = False):
+    """Per batch: the raw head maps, the targets, and per image (detections, labels) as float64 arrays in
+    input px; detections x1 y1 x2 y2 score cls, labels cls x1 y1 x2 y2."""
+    for imgs, targets, _ in tqdm(loader, desc="val", disable=not progress, leave=False):
+        x = batch_to_float(imgs, device)
+        targets = targets.to(device)
+        raw = net(x)
+        dets = non_max_suppression(decode(raw, net.anchors_px, net.stride), nms.conf_thres, nms.iou_thres,
+                                   multi_label=nms.multi_label, max_det=nms.max_det)
+        h, w = x.shape[-2:]
+        scale = torch.tensor([w, h, w, h], device=device, dtype=torch.float32)
+        pairs = []
+        for k, det in enumerate(dets):
+            t = targets[targets[:, 0] == k]
+            gt = torch.cat((t[:, 1:2], xywh_to_xyxy(t[:, 2:6] * scale)), 1)
+            pairs.append((det.cpu().numpy().astype(np.float64), gt.cpu().numpy().astype(np.float64)))
+        yield raw, targets, pairs
+
+
+@torch.no_grad()
 def evaluate(model: torch.nn.Module, loader: torch.utils.data.DataLoader, device: torch.device,
              nms: NmsSettings = NmsSettings(), loss_fn=None, progress: bool = False,
              ) -> tuple[DetectionMetrics, np.ndarray]:
@@ -42,21 +63,11 @@ def evaluate(model: torch.nn.Module, loader: torch.utils.data.DataLoader, device
     was_training = net.training
     net.eval()
     stats, loss_sum, n_batches = [], torch.zeros(3, device=device), 0
-    for imgs, targets, _ in tqdm(loader, desc="val", disable=not progress, leave=False):
-        x = batch_to_float(imgs, device)
-        targets = targets.to(device)
-        raw = net(x)
+    for raw, targets, pairs in predictions(net, loader, device, nms, progress):
         if loss_fn is not None:
             loss_sum += loss_fn([r.float() for r in raw], targets)[1]
             n_batches += 1
-        dets = non_max_suppression(decode(raw, net.anchors_px, net.stride), nms.conf_thres, nms.iou_thres,
-                                   multi_label=nms.multi_label, max_det=nms.max_det)
-        h, w = x.shape[-2:]
-        scale = torch.tensor([w, h, w, h], device=device, dtype=torch.float32)
-        for k, det in enumerate(dets):
-            t = targets[targets[:, 0] == k]
-            gt = torch.cat((t[:, 1:2], xywh_to_xyxy(t[:, 2:6] * scale)), 1)
-            stats.append((det.cpu().numpy().astype(np.float64), gt.cpu().numpy().astype(np.float64)))
+        stats += pairs
     net.train(was_training)
     losses = (loss_sum / max(n_batches, 1)).cpu().numpy()
     return compute_metrics(stats, net.names), losses
