@@ -82,3 +82,35 @@ def test_one_training_step_lowers_the_loss_on_a_fixed_batch():
     opt.step()
     after, _ = loss_fn(model(x), targets)
     assert after.item() < before.item()
+
+
+def test_stacked_sections_share_a_cell_unless_unique_cells():
+    """Two 12 x 24 px trunk sections stacked 26 px apart at x = 100 px, centres y = 60 and 86 px.
+
+    At P4 (stride 16) only the 30x61 anchor matches (62/12 > 4). Centres in grid units (6.25, 3.75) and
+    (6.25, 5.375): the first takes cells (3, 6), left (3, 5) and lower (4, 6); the second (5, 6), left (5, 5)
+    and upper (4, 6). Cell (4, 6), centre (6.5, 4.5), is claimed by both; the first is nearer (0.79 cells
+    against 0.91), so with unique_cells only it stays there.
+    """
+    anchors_px = torch.tensor([[10, 13, 16, 30, 33, 23], [30, 61, 62, 45, 59, 119],
+                               [116, 90, 156, 198, 373, 326]], dtype=torch.float32).view(3, 3, 2)
+    strides = torch.tensor([8.0, 16.0, 32.0]).view(3, 1, 1)
+    raw = [torch.zeros(1, 27, IMGSZ // s, IMGSZ // s) for s in (8, 16, 32)]
+    targets = torch.tensor([[0, 2, 100 / IMGSZ, 60 / IMGSZ, 12 / IMGSZ, 24 / IMGSZ],
+                            [0, 2, 100 / IMGSZ, 86 / IMGSZ, 12 / IMGSZ, 24 / IMGSZ]])
+    hyp = load_hyp(DEFAULT_HYP)
+    assert hyp["unique_cells"] is False  # YOLOv5's behaviour stays the paper recipe's
+    shared = YoloLoss(anchors_px / strides, nc=4, hyp=hyp, imgsz=IMGSZ).build_targets(raw, targets)[1]
+    cells = [(0, 0, 3, 6), (0, 0, 3, 5), (0, 0, 4, 6), (0, 0, 5, 6), (0, 0, 5, 5), (0, 0, 4, 6)]
+    assert assigned(shared) == sorted(cells)
+    unique = YoloLoss(anchors_px / strides, nc=4, hyp={**hyp, "unique_cells": True},
+                      imgsz=IMGSZ).build_targets(raw, targets)
+    assert assigned(unique[1]) == sorted(set(cells))
+    at = (unique[1].gj == 4) & (unique[1].gi == 6)
+    assert math.isclose(float(unique[1].box[at, 1] + 4), 3.75, abs_tol=1e-5)  # the first section's centre
+    # rows stay aligned: every kept box target is one of the two centres relative to its own cell
+    ys = (unique[1].box[:, 1] + unique[1].gj).tolist()
+    assert sorted(round(y, 4) for y in ys) == [3.75, 3.75, 3.75, 5.375, 5.375]
+    # nothing is shared at P3 (sections 3 cells apart), so it is left as it was
+    assert assigned(unique[0]) == assigned(YoloLoss(anchors_px / strides, nc=4, hyp=hyp,
+                                                    imgsz=IMGSZ).build_targets(raw, targets)[0])

@@ -8,6 +8,12 @@ Constants follow Ultralytics YOLOv5 (utils/loss.py, data/hyps/hyp.scratch-low.ya
   * per-level objectness weights balance = [4.0, 1.0, 0.4] for P3, P4, P5;
   * gains box 0.05 * 3/nl, cls 0.5 * nc/80 * 3/nl, obj 1.0 * (imgsz/640)^2 * 3/nl;
   * the total is multiplied by the batch size (the losses are means), like YOLOv5.
+
+One departure, off unless hyp `unique_cells` is set: YOLOv5 lets two targets claim the same prediction (cell
+and anchor of a level) and trains it towards both, i.e. towards a box between them. The paper's trunk is a
+stack of 2:1 sections about one P4 cell apart, so 41 % of the trunk's P4 assignments on the simulator set are
+shared (8 % at P3; fruit 5-10 %). With `unique_cells` a shared prediction keeps only the target whose centre
+is nearest the cell's centre.
 """
 
 from __future__ import annotations
@@ -43,6 +49,8 @@ class YoloLoss:
         self.nl, self.na = anchors_grid.shape[:2]
         self.nc = nc
         self.anchor_t = float(hyp.get("anchor_t", 4.0))
+        # a hyp dict from before the key existed trains as it did then
+        self.unique_cells = bool(hyp.get("unique_cells", False))
         self.balance = {3: [4.0, 1.0, 0.4]}.get(self.nl, [4.0, 1.0, 0.25, 0.06, 0.02])
         level_scale = 3 / self.nl
         self.box_gain = float(hyp.get("box", 0.05)) * level_scale
@@ -119,9 +127,24 @@ class YoloLoss:
             gij = (gxy - off).long()
             gi, gj = gij[:, 0].clamp(0, nx - 1), gij[:, 1].clamp(0, ny - 1)
             a = t[:, 6].long()
+            b = t[:, 0].long()
+            if self.unique_cells and len(t):
+                keep = _nearest_per_cell(((b * self.na + a) * ny + gj) * nx + gi,
+                                         (gxy - torch.stack((gi, gj), 1) - 0.5).square().sum(1))
+                t, gxy, gwh, gi, gj, a, b = t[keep], gxy[keep], gwh[keep], gi[keep], gj[keep], a[keep], b[keep]
             out.append(LevelTargets(
-                image=t[:, 0].long(), anchor=a, gj=gj, gi=gi,
+                image=b, anchor=a, gj=gj, gi=gi,
                 box=torch.cat((gxy - torch.stack((gi, gj), 1), gwh), 1),
                 cls=t[:, 1].long(), anchor_wh=anchors[a],
             ))
         return out
+
+
+def _nearest_per_cell(key: torch.Tensor, dist: torch.Tensor) -> torch.Tensor:
+    """Indices that keep, for each distinct key, the row of smallest dist (ties: the first row)."""
+    order = torch.argsort(dist, stable=True)
+    uniq, inverse = torch.unique(key[order], return_inverse=True)
+    pos = torch.arange(len(order), device=key.device)
+    first = torch.full((len(uniq),), len(order), device=key.device, dtype=pos.dtype)
+    first = first.scatter_reduce(0, inverse, pos, reduce="amin")
+    return torch.sort(order[first]).values
