@@ -8,7 +8,8 @@ so that renders at different resolutions share the bins.
 With --kinds CLASS, each detection of that class (best score first) is put in one of four kinds: it matches
 a free label at IoU 0.5 (true positive), a label already taken (duplicate), overlaps a label at IoU 0.1-0.5
 (misplaced), or none (elsewhere). For the trunk's stacked sections, many duplicates and misplacements mean the
-detector draws sections at other positions along the stem, not that it misses trunks.
+detector draws sections at other positions along the stem, not that it misses trunks. The misplaced boxes'
+median 1-D overlap with their label, across (x) and along (y) the image, says which way they are off.
 
     python -m applepheno.bench.size_recall --weights models/yolov5s-apple.pt --data data/sim300-960-paper --kinds trunk
 """
@@ -24,9 +25,9 @@ BINS_PX = (0, 6, 8, 12, 20, float("inf"))
 
 
 def size_recall(weights: str, data: str, conf: float = 0.25, bins_px: tuple[float, ...] = BINS_PX,
-                kinds_class: str | None = None) -> tuple[list[dict], dict[str, int]]:
-    """Rows of class, size bin, label count and recall at IoU 0.5 and 0.3; and the detection kinds of
-    `kinds_class` (empty without it)."""
+                kinds_class: str | None = None) -> tuple[list[dict], dict[str, int], np.ndarray]:
+    """Rows of class, size bin, label count and recall at IoU 0.5 and 0.3; the detection kinds of
+    `kinds_class` (empty without it); and the (x, y) 1-D IoUs of its misplaced boxes, one row each."""
     import torch
 
     from applepheno.train.data import load_data_config
@@ -40,6 +41,7 @@ def size_recall(weights: str, data: str, conf: float = 0.25, bins_px: tuple[floa
     long_side = max(model.input_hw)
     found: dict[int, list[tuple[float, float]]] = {c: [] for c in range(cfg.nc)}
     kinds = {"true positive": 0, "duplicate": 0, "misplaced": 0, "elsewhere": 0}
+    misplaced: list[tuple[float, float]] = []
     kc = cfg.names.index(kinds_class) if kinds_class else -1
     nms = NmsSettings(conf_thres=conf, multi_label=False)
     for _, _, pairs in predictions(model, loader, torch.device("cpu"), nms):
@@ -54,7 +56,7 @@ def size_recall(weights: str, data: str, conf: float = 0.25, bins_px: tuple[floa
                 size = np.maximum(g[:, 2] - g[:, 0], g[:, 3] - g[:, 1]) * 640.0 / long_side
                 found[c] += list(zip(size.tolist(), best.tolist()))
                 if c == kc:
-                    _count_kinds(g, p[np.argsort(-p[:, 4])], kinds)
+                    _count_kinds(g, p[np.argsort(-p[:, 4])], kinds, misplaced)
     rows = []
     for c, pairs in found.items():
         a = np.array(pairs).reshape(-1, 2)
@@ -64,10 +66,16 @@ def size_recall(weights: str, data: str, conf: float = 0.25, bins_px: tuple[floa
                 rows.append({"class": cfg.names[c], "size_px": (lo, hi), "labels": int(sel.sum()),
                              "recall_iou50": float((a[sel, 1] >= 0.5).mean()),
                              "recall_iou30": float((a[sel, 1] >= 0.3).mean())})
-    return rows, (kinds if kinds_class else {})
+    return rows, (kinds if kinds_class else {}), np.array(misplaced).reshape(-1, 2)
 
 
-def _count_kinds(gt: np.ndarray, det_by_score: np.ndarray, kinds: dict[str, int]) -> None:
+def _overlap_1d(lo1: float, hi1: float, lo2: float, hi2: float) -> float:
+    inter = max(0.0, min(hi1, hi2) - max(lo1, lo2))
+    return inter / max(1e-9, max(hi1, hi2) - min(lo1, lo2))
+
+
+def _count_kinds(gt: np.ndarray, det_by_score: np.ndarray, kinds: dict[str, int],
+                 misplaced: list[tuple[float, float]] | None = None) -> None:
     from applepheno.train.metrics import box_iou_np
 
     taken: set[int] = set()
@@ -81,6 +89,9 @@ def _count_kinds(gt: np.ndarray, det_by_score: np.ndarray, kinds: dict[str, int]
             kinds["duplicate"] += 1
         elif iou[j] >= 0.1:
             kinds["misplaced"] += 1
+            if misplaced is not None:
+                g = gt[j]
+                misplaced.append((_overlap_1d(b[0], b[2], g[0], g[2]), _overlap_1d(b[1], b[3], g[1], g[3])))
         else:
             kinds["elsewhere"] += 1
 
@@ -92,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--conf", type=float, default=0.25, help="detection confidence threshold (default 0.25)")
     p.add_argument("--kinds", metavar="CLASS", help="also sort this class's detections into kinds (see above)")
     a = p.parse_args(argv)
-    rows, kinds = size_recall(a.weights, a.data, a.conf, kinds_class=a.kinds)
+    rows, kinds, misplaced = size_recall(a.weights, a.data, a.conf, kinds_class=a.kinds)
     print("| class | long side px (at 640) | labels | recall IoU 0.5 | recall IoU 0.3 |\n|---|---|---|---|---|")
     for r in rows:
         lo, hi = r["size_px"]
@@ -100,6 +111,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {r['class']} | {span} | {r['labels']} | {r['recall_iou50']:.3f} | {r['recall_iou30']:.3f} |")
     if kinds:
         print(f"\n{a.kinds} detections at conf >= {a.conf:g}: " + ", ".join(f"{k} {v}" for k, v in kinds.items()))
+    if len(misplaced):
+        mx, my = np.median(misplaced, axis=0)
+        print(f"misplaced {a.kinds} boxes, median 1-D IoU with their label: across (x) {mx:.2f}, along (y) {my:.2f}")
     return 0
 
 

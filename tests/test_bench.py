@@ -277,5 +277,7 @@ def test_size_recall_sorts_detections_into_kinds():
                      [50, 50, 60, 70, 0.6, 2],   # nowhere near
                      [0, 20, 10, 40, 0.5, 2]])   # matches section 2
     kinds = {"true positive": 0, "duplicate": 0, "misplaced": 0, "elsewhere": 0}
-    _count_kinds(gt, dets, kinds)
+    misplaced = []
+    _count_kinds(gt, dets, kinds, misplaced)
     assert kinds == {"true positive": 2, "duplicate": 1, "misplaced": 1, "elsewhere": 1}
+    assert np.allclose(misplaced, [(1.0, 10 / 30)])  # right across, a third along the stem
