@@ -157,17 +157,19 @@ def decode(heads: list[np.ndarray], spec: ModelSpec) -> np.ndarray:
     return np.concatenate(out, 0)
 
 
-def postprocess(heads: list[np.ndarray], spec: ModelSpec, lb: Letterbox, conf_thres: float, iou_thres: float,
-                max_det: int = 300, max_nms: int = 3000, merge: bool = False) -> list[Detection]:
-    """Decode, keep score = obj * best class > conf_thres, class-wise NMS, map to original px."""
+def postprocess(heads: list[np.ndarray], spec: ModelSpec, lb: Letterbox, conf_thres: float | np.ndarray,
+                iou_thres: float, max_det: int = 300, max_nms: int = 3000, merge: bool = False) -> list[Detection]:
+    """Decode, keep score = obj * best class > conf_thres (one value, or one per class), class-wise NMS, map
+    to original px."""
+    thres = np.broadcast_to(np.asarray(conf_thres, dtype=np.float32), (spec.nc,))
     pred = decode(heads, spec)
-    pred = pred[pred[:, 4] > conf_thres]
+    pred = pred[pred[:, 4] > thres.min()]
     if not len(pred):
         return []
     scores_all = pred[:, 5:] * pred[:, 4:5]
     cls = scores_all.argmax(1)
     score = scores_all[np.arange(len(pred)), cls]
-    keep = score > conf_thres
+    keep = score > thres[cls]
     pred, cls, score = pred[keep], cls[keep], score[keep]
     if len(pred) > max_nms:
         top = np.argsort(-score, kind="stable")[:max_nms]
@@ -181,9 +183,11 @@ def postprocess(heads: list[np.ndarray], spec: ModelSpec, lb: Letterbox, conf_th
 
 
 # ---------------------------------------------------------------------------------------------- backends
-# Classes found once per tree: below conf_thres their best box is kept if it reaches RESCUE_CONF.
+# Classes found once per tree: below conf_thres their best box is kept if it reaches RESCUE_CONF. 0.01 was
+# chosen on 30 fresh tuning trees (sim pairs --seed 9201): 2 of their 30 best whole-tree boxes score 0.016 and
+# 0.036, both the right tree, and none of the 30 is wrong (the earlier floor, 0.05, lost those two heights).
 RESCUE_CLASSES = ("graft", "whole_tree")
-RESCUE_CONF = 0.05
+RESCUE_CONF = 0.01
 MERGE_NMS = True
 
 
@@ -204,9 +208,11 @@ class Detector:
     def __call__(self, image_bgr: np.ndarray) -> list[Detection]:
         chw, lb = preprocess(image_bgr, self.spec)
         rescue = bool(self.rescue_classes) and self.rescue_conf < self.conf_thres
+        thres = np.full(self.spec.nc, self.conf_thres, dtype=np.float32)
+        if rescue:  # only the rescued classes are decoded down to the floor: the others' NMS stays small
+            thres[[self.spec.names.index(n) for n in self.rescue_classes]] = self.rescue_conf
         # Greedy NMS at the lower threshold keeps the same boxes above conf_thres: only a higher score suppresses.
-        dets = postprocess(self.run(chw), self.spec, lb, self.rescue_conf if rescue else self.conf_thres,
-                           self.iou_thres, merge=self.merge_nms)
+        dets = postprocess(self.run(chw), self.spec, lb, thres, self.iou_thres, merge=self.merge_nms)
         return rescue_single_objects(dets, self.conf_thres, self.rescue_classes) if rescue else dets
 
 

@@ -105,6 +105,22 @@ def test_numpy_decode_and_nms_equal_training_postprocess(plain_spec):
     assert np.allclose(got, ref, atol=1e-3)
 
 
+def test_per_class_thresholds_equal_each_class_at_its_own(plain_spec):
+    """The detector decodes the rescued classes (graft, whole tree) down to their floor and the others at
+    conf_thres; class-wise greedy NMS makes that the low-threshold run with the others' weak boxes dropped."""
+    rng = np.random.default_rng(2)
+    heads = [rng.normal(0, 2, (27, 320 // s, 320 // s)).astype(np.float32) for s in (8, 16, 32)]
+    for h in heads:
+        h.reshape(3, 9, *h.shape[1:])[:, 4] -= 7.5  # tens of boxes, many under 0.25
+    lb = letterbox(np.zeros((320, 320, 3), np.uint8), (320, 320))[1]
+    low = postprocess(heads, plain_spec, lb, conf_thres=0.02, iou_thres=0.45)
+    mixed = postprocess(heads, plain_spec, lb, conf_thres=np.array([0.25, 0.02, 0.25, 0.02]), iou_thres=0.45)
+    want = [d for d in low if d.cls in (1, 3) or d.score > 0.25]
+    assert sorted((d.cls, d.score) for d in mixed) == sorted((d.cls, d.score) for d in want)
+    assert len(low) < 300  # no max_det cut (and a few hundred candidates, far under max_nms)
+    assert any(d.cls in (1, 3) and d.score < 0.25 for d in mixed) and len(mixed) < len(low)
+
+
 def test_nms_is_class_wise():
     boxes = np.array([[0, 0, 10, 10], [1, 1, 10, 10], [0, 0, 10, 10]], dtype=np.float64)
     keep = batched_nms(boxes, np.array([0.9, 0.8, 0.7]), np.array([0, 0, 1]), 0.45)
