@@ -184,8 +184,8 @@ def postprocess(heads: list[np.ndarray], spec: ModelSpec, lb: Letterbox, conf_th
 
 # ---------------------------------------------------------------------------------------------- backends
 # Classes found once per tree: below conf_thres their best box is kept if it reaches RESCUE_CONF. 0.01 was
-# chosen on 30 fresh tuning trees (sim pairs --seed 9201): 2 of their 30 best whole-tree boxes score 0.016 and
-# 0.036, both the right tree, and none of the 30 is wrong (the earlier floor, 0.05, lost those two heights).
+# chosen on 30 fresh tuning trees (sim pairs --seed 9201): their best whole-tree boxes are all the right tree,
+# three of them score about 0.016, 0.036 and 0.05, and the earlier floor (0.05) lost those three heights.
 RESCUE_CLASSES = ("graft", "whole_tree")
 RESCUE_CONF = 0.01
 MERGE_NMS = True
