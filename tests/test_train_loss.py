@@ -111,6 +111,13 @@ def test_stacked_sections_share_a_cell_unless_unique_cells():
     # rows stay aligned: every kept box target is one of the two centres relative to its own cell
     ys = (unique[1].box[:, 1] + unique[1].gj).tolist()
     assert sorted(round(y, 4) for y in ys) == [3.75, 3.75, 3.75, 5.375, 5.375]
+    # bench.shared_cells counts the same case: 2 of the 6 P4 assignments share a cell, none once unique
+    from applepheno.bench.shared_cells import shared_counts
+
+    total, both = shared_counts(YoloLoss(anchors_px / strides, nc=4, hyp=hyp, imgsz=IMGSZ), raw, targets)
+    assert (total[(1, 2)], both[(1, 2)]) == (6, 2) and both[(0, 2)] == 0
+    assert shared_counts(YoloLoss(anchors_px / strides, nc=4, hyp={**hyp, "unique_cells": True}, imgsz=IMGSZ),
+                         raw, targets)[1][(1, 2)] == 0
     # nothing is shared at P3 (sections 3 cells apart), so it is left as it was
     assert assigned(unique[0]) == assigned(YoloLoss(anchors_px / strides, nc=4, hyp=hyp,
                                                     imgsz=IMGSZ).build_targets(raw, targets)[0])

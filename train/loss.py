@@ -12,8 +12,8 @@ Constants follow Ultralytics YOLOv5 (utils/loss.py, data/hyps/hyp.scratch-low.ya
 One departure, off unless hyp `unique_cells` is set: YOLOv5 lets two targets claim the same prediction (cell
 and anchor of a level) and trains it towards both, i.e. towards a box between them. The paper's trunk is a
 stack of 2:1 sections about one P4 cell apart, so 41 % of the trunk's P4 assignments on the simulator set are
-shared (8 % at P3; fruit 5-10 %). With `unique_cells` a shared prediction keeps only the target whose centre
-is nearest the cell's centre.
+shared (8 % at P3; fruit 5-10 %; bench/shared_cells.py). With `unique_cells` a shared prediction keeps only
+the target whose centre is nearest the cell's centre.
 """
 
 from __future__ import annotations
