@@ -118,6 +118,13 @@ def test_stacked_sections_share_a_cell_unless_unique_cells():
     assert (total[(1, 2)], both[(1, 2)]) == (6, 2) and both[(0, 2)] == 0
     assert shared_counts(YoloLoss(anchors_px / strides, nc=4, hyp={**hyp, "unique_cells": True}, imgsz=IMGSZ),
                          raw, targets)[1][(1, 2)] == 0
+    # limited to a class list, unique_cells leaves the other classes' shared cells alone
+    only = {**hyp, "unique_cells": True}
+    trunk_only = YoloLoss(anchors_px / strides, nc=4, hyp={**only, "unique_cells_classes": "2"},
+                          imgsz=IMGSZ).build_targets(raw, targets)[1]
+    fruit_only = YoloLoss(anchors_px / strides, nc=4, hyp={**only, "unique_cells_classes": "0,1"},
+                          imgsz=IMGSZ).build_targets(raw, targets)[1]
+    assert assigned(trunk_only) == sorted(set(cells)) and assigned(fruit_only) == sorted(cells)
     # nothing is shared at P3 (sections 3 cells apart), so it is left as it was
     assert assigned(unique[0]) == assigned(YoloLoss(anchors_px / strides, nc=4, hyp=hyp,
                                                     imgsz=IMGSZ).build_targets(raw, targets)[0])

@@ -16,6 +16,7 @@ obj: 1.0  # objectness gain (x (imgsz/640)^2 x 3/nl)
 obj_pw: 1.0
 anchor_t: 4.0  # anchor-target w/h ratio threshold
 unique_cells: false  # YOLOv5 lets targets share a cell and anchor; true keeps the nearest (train/loss.py)
+unique_cells_classes: ""  # comma-separated class ids unique_cells applies to ("2": trunk); empty: every class
 label_smoothing: 0.0
 ema_decay: 0.9999  # EMA of the weights, ramped as decay * (1 - exp(-updates / 2000))
 grad_clip: 10.0  # max gradient norm

@@ -13,7 +13,8 @@ One departure, off unless hyp `unique_cells` is set: YOLOv5 lets two targets cla
 and anchor of a level) and trains it towards both, i.e. towards a box between them. The paper's trunk is a
 stack of 2:1 sections about one P4 cell apart, so 41 % of the trunk's P4 assignments on the simulator set are
 shared (8 % at P3; fruit 5-10 %; bench/shared_cells.py). With `unique_cells` a shared prediction keeps only
-the target whose centre is nearest the cell's centre.
+the target whose centre is nearest the cell's centre; hyp `unique_cells_classes` ("2" for the trunk)
+limits that to the listed class ids.
 """
 
 from __future__ import annotations
@@ -51,6 +52,9 @@ class YoloLoss:
         self.anchor_t = float(hyp.get("anchor_t", 4.0))
         # a hyp dict from before the key existed trains as it did then
         self.unique_cells = bool(hyp.get("unique_cells", False))
+        # empty: every class. Per class, because with every class on the fruit AP fell (ab_unique_cells)
+        spec = str(hyp.get("unique_cells_classes", "") or "").strip()
+        self.unique_classes = [int(c) for c in spec.split(",") if c.strip()] if spec else None
         self.balance = {3: [4.0, 1.0, 0.4]}.get(self.nl, [4.0, 1.0, 0.25, 0.06, 0.02])
         level_scale = 3 / self.nl
         self.box_gain = float(hyp.get("box", 0.05)) * level_scale
@@ -129,8 +133,11 @@ class YoloLoss:
             a = t[:, 6].long()
             b = t[:, 0].long()
             if self.unique_cells and len(t):
-                keep = _nearest_per_cell(((b * self.na + a) * ny + gj) * nx + gi,
-                                         (gxy - torch.stack((gi, gj), 1) - 0.5).square().sum(1))
+                key = ((b * self.na + a) * ny + gj) * nx + gi
+                if self.unique_classes is not None:  # a row of another class gets a key of its own, so it stays
+                    chosen = torch.isin(t[:, 1].long(), torch.tensor(self.unique_classes, device=dev))
+                    key = torch.where(chosen, key, -1 - torch.arange(len(t), device=dev))
+                keep = _nearest_per_cell(key, (gxy - torch.stack((gi, gj), 1) - 0.5).square().sum(1))
                 t, gxy, gwh, gi, gj, a, b = t[keep], gxy[keep], gwh[keep], gi[keep], gj[keep], a[keep], b[keep]
             out.append(LevelTargets(
                 image=b, anchor=a, gj=gj, gi=gi,
