@@ -5,6 +5,7 @@ import math
 import pytest
 import torch
 
+from applepheno.errors import UserError
 from applepheno.train.boxes import ciou_xywh
 from applepheno.train.loss import YoloLoss
 from applepheno.train.model import Model
@@ -125,6 +126,9 @@ def test_stacked_sections_share_a_cell_unless_unique_cells():
     fruit_only = YoloLoss(anchors_px / strides, nc=4, hyp={**only, "unique_cells_classes": "0,1"},
                           imgsz=IMGSZ).build_targets(raw, targets)[1]
     assert assigned(trunk_only) == sorted(set(cells)) and assigned(fruit_only) == sorted(cells)
+    for bad in ("trunk", "4"):
+        with pytest.raises(UserError, match="unique_cells_classes"):
+            YoloLoss(anchors_px / strides, nc=4, hyp={**only, "unique_cells_classes": bad}, imgsz=IMGSZ)
     # nothing is shared at P3 (sections 3 cells apart), so it is left as it was
     assert assigned(unique[0]) == assigned(YoloLoss(anchors_px / strides, nc=4, hyp=hyp,
                                                     imgsz=IMGSZ).build_targets(raw, targets)[0])

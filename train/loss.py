@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn as nn
 
+from applepheno.errors import UserError
 from applepheno.train.boxes import ciou_xywh
 
 NEIGHBOUR_OFFSET = 0.5
@@ -53,8 +54,7 @@ class YoloLoss:
         # a hyp dict from before the key existed trains as it did then
         self.unique_cells = bool(hyp.get("unique_cells", False))
         # empty: every class. Per class, because with every class on the fruit AP fell (ab_unique_cells)
-        spec = str(hyp.get("unique_cells_classes", "") or "").strip()
-        self.unique_classes = [int(c) for c in spec.split(",") if c.strip()] if spec else None
+        self.unique_classes = _class_ids(str(hyp.get("unique_cells_classes", "") or ""), nc)
         self.balance = {3: [4.0, 1.0, 0.4]}.get(self.nl, [4.0, 1.0, 0.25, 0.06, 0.02])
         level_scale = 3 / self.nl
         self.box_gain = float(hyp.get("box", 0.05)) * level_scale
@@ -145,6 +145,19 @@ class YoloLoss:
                 cls=t[:, 1].long(), anchor_wh=anchors[a],
             ))
         return out
+
+
+def _class_ids(spec: str, nc: int) -> list[int] | None:
+    """'2' or '0,2' -> class ids; '' -> None (every class)."""
+    if not spec.strip():
+        return None
+    try:
+        ids = [int(c) for c in spec.split(",") if c.strip()]
+    except ValueError:
+        raise UserError(f"hyp unique_cells_classes={spec!r}: expected comma-separated class ids") from None
+    if any(not 0 <= c < nc for c in ids):
+        raise UserError(f"hyp unique_cells_classes={spec!r}: class ids run from 0 to {nc - 1}")
+    return ids
 
 
 def _nearest_per_cell(key: torch.Tensor, dist: torch.Tensor) -> torch.Tensor:
