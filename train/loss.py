@@ -53,7 +53,7 @@ class YoloLoss:
         self.anchor_t = float(hyp.get("anchor_t", 4.0))
         # a hyp dict from before the key existed trains as it did then
         self.unique_cells = bool(hyp.get("unique_cells", False))
-        # empty: every class. Per class, because with every class on the fruit AP fell (ab_unique_cells)
+        # empty: every class. A class list lets an A/B tell the trunk's effect from the fruit's (ab_unique_cells_trunk)
         self.unique_classes = _class_ids(str(hyp.get("unique_cells_classes", "") or ""), nc)
         self.balance = {3: [4.0, 1.0, 0.4]}.get(self.nl, [4.0, 1.0, 0.25, 0.06, 0.02])
         level_scale = 3 / self.nl
