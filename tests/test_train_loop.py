@@ -42,6 +42,13 @@ def test_train_outputs_then_val_cli(tmp_path, capsys):
     for f in ("results.csv", "results.png", "PR_curve.png", "val_best.txt", "args.yaml", "weights/last.pt"):
         assert (run / f).is_file(), f
     assert epochs_in(run / "results.csv") == [0, 1]
+    with open(run / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    # the per-class AP@0.5 columns average to the overall mAP@0.5 (classes without labels are nan and left out)
+    for r in rows:
+        aps = [float(r[f"AP_0.5/{n}"]) for n in ("fruit", "graft", "trunk", "whole_tree")]
+        aps = [a for a in aps if a == a]
+        assert aps and abs(sum(aps) / len(aps) - float(r["metrics/mAP_0.5"])) < 1e-4
     best = torch.load(run / "weights" / "best.pt", weights_only=True)
     assert best["optimizer"] is None and best["names"] == ["fruit", "graft", "trunk", "whole_tree"]
     assert next(iter(best["state_dict"].values())).dtype == torch.float16

@@ -20,7 +20,7 @@ def read_results(csv_path: str | Path) -> dict[str, list[float]]:
 
 
 def plot_results(csv_path: str | Path, out_png: str | Path) -> Path:
-    """Loss curves (train and val: box, obj, cls, total) and the mAP/P/R curves per epoch."""
+    """Loss curves (train and val: box, obj, cls, total) and the mAP/P/R (and per-class AP@0.5) curves per epoch."""
     r = read_results(csv_path)
     fig, (ax_loss, ax_map) = plt.subplots(1, 2, figsize=(12, 4.5))
     ep = r.get("epoch", [])
@@ -37,6 +37,8 @@ def plot_results(csv_path: str | Path, out_png: str | Path) -> Path:
                        ("metrics/precision", "P"), ("metrics/recall", "R")):
         if key in r:
             ax_map.plot(ep, r[key], lw=2 if "mAP" in key else 1, label=label)
+    for key in (k for k in r if k.startswith("AP_0.5/")):  # per class, dotted: where each one peaks
+        ax_map.plot(ep, r[key], ":", lw=1, label=f"AP@0.5 {key.split('/', 1)[1]}")
     ax_map.set(xlabel="epoch", ylabel="value", ylim=(0, 1), title="(b) mAP")
     ax_map.legend(fontsize=8)
     fig.tight_layout()

@@ -8,7 +8,7 @@ Run outputs (save_dir = project/name, default runs/train/exp, numbered exp2, exp
     weights/last.pt   full checkpoint after every epoch (written atomically; resume from it)
     weights/best.pt   the epoch with the best fitness = 0.1*mAP@0.5 + 0.9*mAP@0.5:0.95 (YOLOv5's rule),
                       stripped to fp16 EMA weights when training ends
-    results.csv       one row per epoch, flushed as it is written
+    results.csv       one row per epoch, flushed as it is written; AP_0.5/<class> columns per class
     results.png       loss and mAP curves (paper Fig. 11); PR_curve.png per-class P-R of best.pt (Fig. 12)
     val_best.txt      the per-class table of best.pt; args.yaml the full configuration
 """
@@ -389,9 +389,11 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
         if main_proc:
             metrics, val_loss = evaluate(ema.ema, val_loader, device, nms, loss_fn=loss_fn)
             fit = metrics.fitness
+            # per-class AP@0.5 too: best.pt is chosen by the overall fitness, and a class can peak elsewhere
             row = [epoch, *mloss.tolist(), metrics.mp, metrics.mr, metrics.map50, metrics.map, *val_loss.tolist(),
-                   *lrs, time.time() - t0]
-            append_result(save_dir / "results.csv", row)
+                   *lrs, time.time() - t0, *metrics.ap[:, 0].tolist()]
+            append_result(save_dir / "results.csv", row,
+                          RESULT_COLUMNS + [f"AP_0.5/{name}" for name in data.names])
             improved = fit > best_fitness or epoch == 0
             best_fitness = max(best_fitness, fit)
             state = make_checkpoint(model, ema, optimizer, cfg, hyp, epoch, best_fitness, input_hw)
@@ -425,12 +427,17 @@ def finish(save_dir: Path, data, cfg: TrainConfig, device: torch.device, nms: Nm
           "results.png, PR_curve.png, val_best.txt")
 
 
-def append_result(path: Path, row: list[float]) -> None:
+def append_result(path: Path, row: list[float], columns: list[str]) -> None:
+    """Append one epoch; a run resumed from before the per-class columns keeps its own header's width."""
     new = not path.exists()
+    if not new:
+        with open(path, newline="") as f:
+            header = next(csv.reader(f), columns)
+        row = row[:len(header)]
     with open(path, "a", newline="") as f:
         w = csv.writer(f)
         if new:
-            w.writerow(RESULT_COLUMNS)
+            w.writerow(columns)
         w.writerow([row[0], *(f"{v:.6g}" for v in row[1:])])
         f.flush()
         os.fsync(f.fileno())
