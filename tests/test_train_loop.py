@@ -15,6 +15,7 @@ import torch
 from applepheno.cli import main
 from applepheno.train.model import load_checkpoint
 from applepheno.train.toydata import make_toy_dataset
+from applepheno.train.train import RESULT_COLUMNS, append_result
 
 FAST = ["--imgsz", "64", "--variant", "n", "--workers", "0", "--batch", "2", "--no-cache"]
 
@@ -140,3 +141,13 @@ def test_bf16_channels_last_step_matches_fp32_closely():
         raw = fast(x.contiguous(memory_format=torch.channels_last))
     got, _ = loss_fn([r.float() for r in raw], targets)
     assert abs(got.item() / ref.item() - 1.0) < 0.03
+
+
+def test_results_csv_of_an_older_run_keeps_its_width_on_resume(tmp_path):
+    path = tmp_path / "results.csv"
+    old = [0.0] * len(RESULT_COLUMNS)
+    append_result(path, old, RESULT_COLUMNS)  # a run from before the per-class columns
+    append_result(path, [1, *old[1:], 0.5, 0.25], RESULT_COLUMNS + ["AP_0.5/a", "AP_0.5/b"])
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    assert [len(r) for r in rows] == [len(RESULT_COLUMNS)] * 3 and rows[2][0] == "1"
