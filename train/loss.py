@@ -54,7 +54,8 @@ class YoloLoss:
         # a hyp dict from before the key existed trains as it did then
         self.unique_cells = bool(hyp.get("unique_cells", False))
         # empty: every class. A class list lets an A/B tell the trunk's effect from the fruit's (ab_unique_cells_trunk)
-        self.unique_classes = _class_ids(str(hyp.get("unique_cells_classes", "") or ""), nc)
+        ids = _class_ids(str(hyp.get("unique_cells_classes", "") or ""), nc)
+        self.unique_classes = None if ids is None else torch.tensor(ids, device=anchors_grid.device)
         self.balance = {3: [4.0, 1.0, 0.4]}.get(self.nl, [4.0, 1.0, 0.25, 0.06, 0.02])
         level_scale = 3 / self.nl
         self.box_gain = float(hyp.get("box", 0.05)) * level_scale
@@ -135,7 +136,7 @@ class YoloLoss:
             if self.unique_cells and len(t):
                 key = ((b * self.na + a) * ny + gj) * nx + gi
                 if self.unique_classes is not None:  # a row of another class gets a key of its own, so it stays
-                    chosen = torch.isin(t[:, 1].long(), torch.tensor(self.unique_classes, device=dev))
+                    chosen = torch.isin(t[:, 1].long(), self.unique_classes.to(dev))
                     key = torch.where(chosen, key, -1 - torch.arange(len(t), device=dev))
                 keep = _nearest_per_cell(key, (gxy - torch.stack((gi, gj), 1) - 0.5).square().sum(1))
                 t, gxy, gwh, gi, gj, a, b = t[keep], gxy[keep], gwh[keep], gi[keep], gj[keep], a[keep], b[keep]
