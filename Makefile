@@ -32,7 +32,7 @@ demo: $(STAMP)
 # The simulator set is generated when missing; --paper-augment materialises the paper's 1200-image split.
 # On a CPU, one torch thread per process trains fastest (OMP spin-waiting hurts on a shared machine).
 # RECT=1 trains at the photos' aspect; INIT=W starts from W's weights (the shipped model: 640 px, then
-# a 960 px fine-tune: models/yolov5s-apple-training/COMMAND*.txt).
+# 960 px and 1280 px fine-tunes: models/yolov5s-apple-training/COMMAND*.txt).
 VARIANT ?= s
 THREADS ?= 1
 train: $(STAMP)

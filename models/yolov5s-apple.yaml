@@ -1,11 +1,11 @@
 format: applepheno-detector/1
 names: [fruit, graft, trunk, whole_tree]
-input_size: [960, 736]
+input_size: [1280, 960]
 strides: [8, 16, 32]
 anchors:
-- [10, 13, 16, 30, 33, 23]
-- [30, 61, 62, 45, 59, 119]
-- [116, 90, 156, 198, 373, 326]
+- [13, 17, 21, 40, 44, 31]
+- [40, 81, 83, 60, 79, 159]
+- [155, 120, 208, 264, 497, 435]
 preprocess:
   channel_order: RGB
   scale: 0.00392156862745098

@@ -1,0 +1,58 @@
+data: /work/main/data/sim300-1280-paper/data.yaml
+epochs: 6
+imgsz: 1280
+rect: true
+batch: 8
+variant: s
+model_yaml: /work/main/train/yolov5s-1280.yaml
+hyp: /work/main/train/hyp.paper.yaml
+hyp_set:
+  nbs: '16'
+  lr0: '0.002'
+  lrf: '0.1'
+  warmup_epochs: '0'
+  fliplr: '0.5'
+  hsv_h: '0.015'
+  hsv_s: '0.7'
+  hsv_v: '0.4'
+  unique_cells: 'true'
+  unique_cells_classes: '2'
+cos_lr: false
+device: ''
+workers: 0
+threads: 1
+cache: true
+project: /work/main/runs/train
+name: s1280a_ft
+exist_ok: true
+seed: 1
+val_batch: 8
+weights: /work/main/models/yolov5s-apple.pt
+amp: auto
+hyp_resolved:
+  lr0: 0.002
+  lrf: 0.1
+  momentum: 0.937
+  weight_decay: 0.0005
+  batch: 4
+  nbs: 16
+  warmup_epochs: 0.0
+  warmup_momentum: 0.8
+  warmup_bias_lr: 0.1
+  box: 0.05
+  cls: 0.5
+  cls_pw: 1.0
+  obj: 1.0
+  obj_pw: 1.0
+  anchor_t: 4.0
+  unique_cells: true
+  unique_cells_classes: '2'
+  label_smoothing: 0.0
+  ema_decay: 0.9999
+  grad_clip: 10.0
+  hsv_h: 0.015
+  hsv_s: 0.7
+  hsv_v: 0.4
+  fliplr: 0.5
+  flipud: 0.0
+  mosaic: 0.0
