@@ -114,3 +114,17 @@ def test_fused_model_gives_the_same_raw_maps():
     assert n_bn > 0 and not any(isinstance(mod, torch.nn.BatchNorm2d) for mod in fused.modules())
     for r, f in zip(ref, fused(x)):
         assert torch.allclose(r, f, atol=1e-4, rtol=1e-4)
+
+
+def test_the_1280_yaml_is_the_default_with_anchors_scaled_by_4_3():
+    # the 1280 px stage starts from the 960 px model's weights, so only the anchors may differ
+    from applepheno.train.model import DEFAULT_YAML
+
+    base = Model(DEFAULT_YAML, nc=4, variant="s", verbose=False)
+    big = Model(DEFAULT_YAML.with_name("yolov5s-1280.yaml"), nc=4, variant="s", verbose=False)
+    assert {k: v.shape for k, v in base.state_dict().items()} == {k: v.shape for k, v in big.state_dict().items()}
+    def rest(m: Model) -> dict:
+        return {k: v for k, v in m.yaml.items() if k != "anchors"}
+
+    assert rest(base) == rest(big)
+    assert torch.equal(big.anchors_px, torch.round(base.anchors_px * 4 / 3))
