@@ -151,3 +151,13 @@ def test_results_csv_of_an_older_run_keeps_its_width_on_resume(tmp_path):
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     assert [len(r) for r in rows] == [len(RESULT_COLUMNS)] * 3 and rows[2][0] == "1"
+
+
+def test_anchor_scale_reaches_the_checkpoint(tmp_path):
+    from applepheno.train.model import resolve_yaml
+
+    data = make_toy_dataset(tmp_path / "toy", n_train=2, n_val=1, size_px=64, seed=0).parent
+    assert main(["train", "--data", str(data), "--epochs", "1", *FAST, "--project", str(tmp_path / "runs"),
+                 "--name", "s", "--anchor-scale", "2"]) == 0
+    ckpt = torch.load(tmp_path / "runs" / "s" / "weights" / "last.pt", weights_only=True)
+    assert ckpt["model_yaml"]["anchors"] == [[2 * a for a in row] for row in resolve_yaml(None)["anchors"]]

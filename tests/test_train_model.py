@@ -116,15 +116,19 @@ def test_fused_model_gives_the_same_raw_maps():
         assert torch.allclose(r, f, atol=1e-4, rtol=1e-4)
 
 
-def test_the_1280_yaml_is_the_default_with_anchors_scaled_by_4_3():
+def test_anchor_scale_gives_the_shipped_1280_anchors_and_keeps_the_weights_loadable():
     # the 1280 px stage starts from the 960 px model's weights, so only the anchors may differ
-    from applepheno.train.model import DEFAULT_YAML
+    from pathlib import Path
 
-    base = Model(DEFAULT_YAML, nc=4, variant="s", verbose=False)
-    big = Model(DEFAULT_YAML.with_name("yolov5s-1280.yaml"), nc=4, variant="s", verbose=False)
+    from applepheno.errors import UserError
+    from applepheno.train.model import read_checkpoint, resolve_yaml, scale_anchors
+
+    base = Model(nc=4, variant="s", verbose=False)
+    big = Model(scale_anchors(resolve_yaml(None), 4 / 3), nc=4, variant="s", verbose=False)
     assert {k: v.shape for k, v in base.state_dict().items()} == {k: v.shape for k, v in big.state_dict().items()}
-    def rest(m: Model) -> dict:
-        return {k: v for k, v in m.yaml.items() if k != "anchors"}
-
-    assert rest(base) == rest(big)
     assert torch.equal(big.anchors_px, torch.round(base.anchors_px * 4 / 3))
+    # the shipped model was trained with these anchors (the sidecar carries them to the device)
+    shipped = Path(__file__).resolve().parents[1] / "models" / "yolov5s-apple.pt"
+    assert read_checkpoint(shipped)["model_yaml"]["anchors"] == big.yaml["anchors"]
+    with pytest.raises(UserError, match="anchor scale"):
+        scale_anchors(resolve_yaml(None), 0.0)

@@ -24,6 +24,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     a("--batch", type=int, help="batch size per process (default: the hyp file's, 4 as in Table 1)")
     a("--variant", choices=["n", "s", "m", "l", "x"], help="model scale (default s)")
     a("--cfg", dest="model_yaml", help="model YAML (default train/yolov5s.yaml)")
+    a("--anchor-scale", type=float,
+      help="multiply the YAML's anchors (default 1; 4/3 fine-tunes a 960 px model at 1280: same anchor ratios)")
     a("--hyp", help="hyperparameter YAML (default train/hyp.paper.yaml)")
     a("--hyp-set", nargs="+", metavar="KEY=VALUE", default=None,
       help="override hyperparameters, e.g. --hyp-set mosaic=1.0 fliplr=0.5 hsv_v=0.4")
@@ -60,8 +62,8 @@ def run(args: argparse.Namespace) -> int:
     from applepheno.train import train as T
     from applepheno.train.data import find_data_yaml
 
-    keys = ("epochs", "imgsz", "rect", "batch", "variant", "model_yaml", "hyp", "cos_lr", "device", "workers",
-            "threads", "cache", "project", "name", "exist_ok", "seed", "weights", "amp")
+    keys = ("epochs", "imgsz", "rect", "batch", "variant", "model_yaml", "anchor_scale", "hyp", "cos_lr", "device",
+            "workers", "threads", "cache", "project", "name", "exist_ok", "seed", "weights", "amp")
     given = {k: getattr(args, k) for k in keys}
     hyp_set = parse_hyp_set(args.hyp_set)
     if args.resume:

@@ -32,6 +32,8 @@ import torch
 import torch.nn as nn
 import yaml
 
+from applepheno.errors import UserError
+
 DEFAULT_YAML = Path(__file__).with_name("yolov5s.yaml")
 
 
@@ -150,6 +152,17 @@ def resolve_yaml(cfg: dict | str | Path | None = None, nc: int | None = None,
         cfg["variant"] = variant
     if nc is not None:
         cfg["nc"] = int(nc)
+    return cfg
+
+
+def scale_anchors(cfg: dict, factor: float) -> dict:
+    """The model YAML with every anchor times `factor`, in whole px. A model fine-tuned at a larger input than
+    its init was trained at (1280 from 960: 4/3) keeps each object's anchor ratio, and so stays clear of the
+    (2 sigmoid)^2 <= 4x-anchor cap on its box size."""
+    if factor <= 0:
+        raise UserError(f"anchor scale {factor}: must be positive")
+    cfg = copy.deepcopy(cfg)
+    cfg["anchors"] = [[round(a * factor) for a in row] for row in cfg["anchors"]]
     return cfg
 
 
@@ -305,8 +318,6 @@ def save_checkpoint(ckpt: dict, path: str | Path) -> None:
 
 
 def read_checkpoint(path: str | Path) -> dict:
-    from applepheno.errors import UserError
-
     path = Path(path)
     if not path.is_file():
         raise UserError(f"{path}: no such checkpoint")

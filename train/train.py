@@ -49,7 +49,9 @@ from applepheno.train.model import (
     Model,
     load_checkpoint,
     read_checkpoint,
+    resolve_yaml,
     save_checkpoint,
+    scale_anchors,
     strip_checkpoint,
     unwrap,
 )
@@ -84,6 +86,7 @@ class TrainConfig:
     seed: int = 0
     val_batch: int = 8
     weights: str = ""  # start from this checkpoint's weights (fine-tuning), not a resume
+    anchor_scale: float = 1.0  # every anchor of model_yaml times this (model.scale_anchors)
     amp: str = "auto"  # auto (fp16 on CUDA, bf16 on a bf16-capable CPU), fp16, bf16 or off
 
     @classmethod
@@ -269,7 +272,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
         (save_dir / "args.yaml").write_text(yaml.safe_dump({**asdict(cfg), "hyp_resolved": hyp}, sort_keys=False))
         print(f"training {data.yaml_path} -> {save_dir.resolve()} (results.csv, weights/last.pt, weights/best.pt)")
 
-    model_yaml = ckpt["model_yaml"] if ckpt else cfg.model_yaml
+    model_yaml = ckpt["model_yaml"] if ckpt else scale_anchors(resolve_yaml(cfg.model_yaml), cfg.anchor_scale)
     model = Model(model_yaml, nc=data.nc, variant=None if ckpt else cfg.variant, names=data.names,
                   verbose=main_proc).to(device)
     if cfg.weights and not ckpt:
