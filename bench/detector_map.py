@@ -67,17 +67,20 @@ def read_labels(path: Path, width: int, height: int) -> np.ndarray:
 
 
 def detector_map50(sidecar: str | Path, backend: str, data_yaml: str | Path, split: str = "val",
-                   threads: int = 2, limit: int | None = None) -> dict:
-    """mAP@0.5 (and per-class AP@0.5) of the exported detector on the split."""
+                   threads: int = 2, limit: int | None = None, trunk_stack: bool = True) -> dict:
+    """mAP@0.5 (and per-class AP@0.5) of the exported detector on the split; trunk stacks re-tiled as
+    `applepheno val` does by default, unless trunk_stack is False."""
     import cv2
 
     from applepheno.device.detect import load_detector
+    from applepheno.device.trunk_stack import TrunkStackSettings
     from applepheno.train.metrics import compute_metrics
 
     images = split_images(data_yaml, split)[:limit]
     if not images:
         raise UserError(f"{data_yaml}: the '{split}' split has no images")
     det = load_detector(sidecar, backend=backend, threads=threads, conf_thres=VAL_CONF, iou_thres=VAL_IOU)
+    det.trunk_stack = TrunkStackSettings() if trunk_stack else None
     stats = []
     for img_path in images:
         img = cv2.imread(str(img_path), cv2.IMREAD_COLOR)
@@ -91,4 +94,5 @@ def detector_map50(sidecar: str | Path, backend: str, data_yaml: str | Path, spl
             "ap50_per_class": {n: (None if not m.present[c] else round(float(m.ap[c, 0]), 4))
                                for c, n in enumerate(m.names)},
             "images": len(images), "split": split, "data": str(data_yaml), "backend": backend,
-            "sidecar": str(sidecar), "conf_thres": VAL_CONF, "iou_thres": VAL_IOU}
+            "sidecar": str(sidecar), "conf_thres": VAL_CONF, "iou_thres": VAL_IOU,
+            "trunk_stack": det.trunk_stack.describe() if det.trunk_stack else "raw trunk boxes"}

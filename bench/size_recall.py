@@ -43,7 +43,7 @@ def size_recall(weights: str, data: str, conf: float = 0.25, bins_px: tuple[floa
     kinds = {"true positive": 0, "duplicate": 0, "misplaced": 0, "elsewhere": 0}
     misplaced: list[tuple[float, float]] = []
     kc = cfg.names.index(kinds_class) if kinds_class else -1
-    nms = NmsSettings(conf_thres=conf, multi_label=False)
+    nms = NmsSettings(conf_thres=conf, multi_label=False, trunk_stack=None)  # the detector's own boxes
     for _, _, pairs in predictions(model, loader, torch.device("cpu"), nms):
         for det, labels in pairs:
             gcls, gt = labels[:, 0].astype(int), labels[:, 1:5]

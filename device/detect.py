@@ -14,6 +14,7 @@ import numpy as np
 
 from applepheno.device.letterbox import Letterbox, letterbox
 from applepheno.device.nms import batched_nms, merge_boxes
+from applepheno.device.trunk_stack import TrunkStackSettings, retile_trunks
 from applepheno.errors import UserError
 
 SIDECAR_FORMAT = "applepheno-detector/1"
@@ -158,9 +159,10 @@ def decode(heads: list[np.ndarray], spec: ModelSpec) -> np.ndarray:
 
 
 def postprocess(heads: list[np.ndarray], spec: ModelSpec, lb: Letterbox, conf_thres: float | np.ndarray,
-                iou_thres: float, max_det: int = 300, max_nms: int = 3000, merge: bool = False) -> list[Detection]:
-    """Decode, keep score = obj * best class > conf_thres (one value, or one per class), class-wise NMS, map
-    to original px."""
+                iou_thres: float, max_det: int = 300, max_nms: int = 3000, merge: bool = False,
+                trunk_stack: TrunkStackSettings | None = None) -> list[Detection]:
+    """Decode, keep score = obj * best class > conf_thres (one value, or one per class), class-wise NMS,
+    optionally re-tile the trunk stacks (device/trunk_stack.py), map to original px."""
     thres = np.broadcast_to(np.asarray(conf_thres, dtype=np.float32), (spec.nc,))
     pred = decode(heads, spec)
     pred = pred[pred[:, 4] > thres.min()]
@@ -177,9 +179,17 @@ def postprocess(heads: list[np.ndarray], spec: ModelSpec, lb: Letterbox, conf_th
     xyxy = np.concatenate((pred[:, :2] - pred[:, 2:4] / 2, pred[:, :2] + pred[:, 2:4] / 2), 1)
     idx = batched_nms(xyxy, score, cls, iou_thres)[:max_det]
     kept = merge_boxes(xyxy, score, cls, idx, iou_thres) if merge else xyxy[idx]
+    kept_score, kept_cls = score[idx], cls[idx]
+    if trunk_stack is not None and "trunk" in spec.names:
+        trunk = spec.names.index("trunk")
+        # Re-tiling averages a whole stack; it is set for the greedy boxes (merged ones come out shorter).
+        kept[kept_cls == trunk] = xyxy[idx][kept_cls == trunk]
+        kept, kept_score, kept_cls = retile_trunks(kept, kept_score, kept_cls, trunk, trunk_stack)
+        above = kept_score > thres[kept_cls]  # a replaced box may now fall under the threshold
+        kept, kept_score, kept_cls = kept[above], kept_score[above], kept_cls[above]
     boxes = lb.boxes_to_original(kept)
     return [Detection(int(c), spec.names[int(c)], float(s), tuple(float(v) for v in b))
-            for c, s, b in zip(cls[idx], score[idx], boxes)]
+            for c, s, b in zip(kept_cls, kept_score, boxes)]
 
 
 # ---------------------------------------------------------------------------------------------- backends
@@ -200,6 +210,9 @@ class Detector:
         self.spec, self.threads, self.conf_thres, self.iou_thres = spec, int(threads), conf_thres, iou_thres
         self.rescue_conf = RESCUE_CONF
         self.merge_nms = MERGE_NMS
+        # Off here: measuring reads the trunk from the detector's own boxes (re-tiled ones read it worse: 14.5 %
+        # against 9.2 % MAPE on the seed-9201 tuning trees). Validation turns it on, as the labels' sections.
+        self.trunk_stack: TrunkStackSettings | None = None
         self.rescue_classes = tuple(n for n in RESCUE_CLASSES if n in spec.names)
 
     def run(self, chw: np.ndarray) -> list[np.ndarray]:
@@ -212,7 +225,8 @@ class Detector:
         if rescue:  # only the rescued classes are decoded down to the floor: the others' NMS stays small
             thres[[self.spec.names.index(n) for n in self.rescue_classes]] = self.rescue_conf
         # Greedy NMS at the lower threshold keeps the same boxes above conf_thres: only a higher score suppresses.
-        dets = postprocess(self.run(chw), self.spec, lb, thres, self.iou_thres, merge=self.merge_nms)
+        dets = postprocess(self.run(chw), self.spec, lb, thres, self.iou_thres, merge=self.merge_nms,
+                           trunk_stack=self.trunk_stack)
         return rescue_single_objects(dets, self.conf_thres, self.rescue_classes) if rescue else dets
 
 

@@ -121,6 +121,38 @@ def test_per_class_thresholds_equal_each_class_at_its_own(plain_spec):
     assert any(d.cls in (1, 3) and d.score < 0.25 for d in mixed) and len(mixed) < len(low)
 
 
+def test_trunk_stacks_are_retiled_from_the_greedy_boxes_and_cut_at_the_threshold(plain_spec):
+    """Device wiring of device/trunk_stack.py: after class-wise NMS the trunk rows are the greedy boxes
+    (merge-NMS only for the other classes), re-tiled, and boxes whose lowered score fell under conf dropped."""
+    from applepheno.device.trunk_stack import TrunkStackSettings, retile_trunks
+
+    rng = np.random.default_rng(3)
+    heads = [rng.normal(0, 2, (27, 320 // s, 320 // s)).astype(np.float32) for s in (8, 16, 32)]
+    for h in heads:
+        h.reshape(3, 9, *h.shape[1:])[:, 4] -= 5.0  # under max_det boxes after NMS: no cut to reproduce
+    lb = letterbox(np.zeros((320, 320, 3), np.uint8), (320, 320))[1]
+    settings = TrunkStackSettings(min_score=0.3)
+    got = postprocess(heads, plain_spec, lb, 0.25, 0.45, merge=True, trunk_stack=settings)
+    merged = postprocess(heads, plain_spec, lb, 0.25, 0.45, merge=True)
+    trunk = plain_spec.names.index("trunk")
+    rows = lambda ds: sorted((d.cls, round(d.score, 5), tuple(np.round(d.box, 3))) for d in ds)  # noqa: E731
+    assert rows(d for d in got if d.cls != trunk) == rows(d for d in merged if d.cls != trunk)
+    pred = decode(heads, plain_spec)  # the greedy trunk boxes in input px, before the image-edge clip
+    all_scores = pred[:, 5:] * pred[:, 4:5]
+    cls, score = all_scores.argmax(1), all_scores.max(1)
+    ok = (pred[:, 4] > 0.25) & (score > 0.25)
+    xyxy = np.concatenate((pred[ok, :2] - pred[ok, 2:4] / 2, pred[ok, :2] + pred[ok, 2:4] / 2), 1)
+    keep = batched_nms(xyxy, score[ok], cls[ok], 0.45)
+    assert len(keep) < 300
+    t = keep[cls[ok][keep] == trunk]
+    b, sc, _ = retile_trunks(xyxy[t], score[ok][t], np.full(len(t), trunk), trunk, settings)
+    want = [(trunk, round(float(s), 5), tuple(np.round(x, 3))) for x, s in zip(lb.boxes_to_original(b), sc)
+            if s > 0.25]
+    assert len(b) > len(t)  # some stack was re-tiled
+    assert rows(d for d in got if d.cls == trunk) == sorted(want)
+    assert len(want) < len(b)  # and some replaced box fell under the threshold
+
+
 def test_nms_is_class_wise():
     boxes = np.array([[0, 0, 10, 10], [1, 1, 10, 10], [0, 0, 10, 10]], dtype=np.float64)
     keep = batched_nms(boxes, np.array([0.9, 0.8, 0.7]), np.array([0, 0, 1]), 0.45)

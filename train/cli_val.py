@@ -16,15 +16,19 @@ def register(parser: argparse.ArgumentParser) -> None:
     a("--batch", type=int, default=8)
     a("--split", default="val", choices=["train", "val"], help="which split of data.yaml to score")
     a("--device", default="cpu")
+    a("--trunk-stack", default="retile", choices=["retile", "raw"],
+      help="trunk boxes: re-tile each stack into evenly spaced sections (default) or score the raw boxes")
     a("--pr-plot", help="also write the per-class P-R curves to this PNG")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from applepheno.device.trunk_stack import TrunkStackSettings
     from applepheno.train.train import select_device
     from applepheno.train.val import NmsSettings, format_metrics, run_val
 
-    nms = NmsSettings(conf_thres=args.conf, iou_thres=args.iou, max_det=args.max_det)
+    nms = NmsSettings(conf_thres=args.conf, iou_thres=args.iou, max_det=args.max_det,
+                      trunk_stack=TrunkStackSettings() if args.trunk_stack == "retile" else None)
     device = select_device(args.device)
     m = run_val(args.weights, args.data, args.imgsz, args.batch, nms, str(device), args.split)
     print(format_metrics(m, nms))

@@ -13,6 +13,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from applepheno.device.trunk_stack import TrunkStackSettings, retile_trunks
 from applepheno.errors import UserError
 from applepheno.train.boxes import xywh_to_xyxy
 from applepheno.train.data import YoloDataset, batch_to_float, collate, input_shape, load_data_config
@@ -27,10 +28,20 @@ class NmsSettings:
     iou_thres: float = 0.6
     max_det: int = 300
     multi_label: bool = True
+    trunk_stack: TrunkStackSettings | None = TrunkStackSettings()  # None: the detector's raw trunk boxes
 
     def describe(self) -> str:
-        return (f"NMS: conf>{self.conf_thres:g}, IoU {self.iou_thres:g}, class-wise, max_det {self.max_det}, "
+        text = (f"NMS: conf>{self.conf_thres:g}, IoU {self.iou_thres:g}, class-wise, max_det {self.max_det}, "
                 f"{'multi' if self.multi_label else 'single'}-label; score = obj * cls")
+        return text + (f"; {self.trunk_stack.describe()}" if self.trunk_stack else "; raw trunk boxes")
+
+
+def apply_trunk_stack(det: np.ndarray, names: list[str], settings: TrunkStackSettings | None) -> np.ndarray:
+    """(n, 6) detections with the trunk stacks re-tiled (device/trunk_stack.py), if the model has a trunk."""
+    if settings is None or "trunk" not in names or not len(det):
+        return det
+    boxes, scores, classes = retile_trunks(det[:, :4], det[:, 4], det[:, 5], names.index("trunk"), settings)
+    return np.concatenate((boxes, scores[:, None], classes[:, None]), 1)
 
 
 @torch.no_grad()
@@ -50,7 +61,8 @@ def predictions(net: Model, loader: torch.utils.data.DataLoader, device: torch.d
         for k, det in enumerate(dets):
             t = targets[targets[:, 0] == k]
             gt = torch.cat((t[:, 1:2], xywh_to_xyxy(t[:, 2:6] * scale)), 1)
-            pairs.append((det.cpu().numpy().astype(np.float64), gt.cpu().numpy().astype(np.float64)))
+            det = apply_trunk_stack(det.cpu().numpy().astype(np.float64), net.names, nms.trunk_stack)
+            pairs.append((det, gt.cpu().numpy().astype(np.float64)))
         yield raw, targets, pairs
 
 
