@@ -29,12 +29,18 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--nms", choices=["merge", "greedy"], default=None,
                         help="merge: each kept box is the score-weighted mean of the boxes it suppressed "
                              "(YOLOv5's merge-NMS, the default); greedy: the top box as it is")
+    parser.add_argument("--trunk-stack", choices=["raw", "retile"], default="raw",
+                        help="trunk boxes: the detector's own (default) or each stack re-tiled into evenly spaced "
+                             "sections, as validation scores them (reads the trunk worse)")
     parser.add_argument("--mode", choices=["fast", "paper"], default="fast",
                         help="virtual focal: fast (working focal, reduced decode) or paper (VFSF at full resolution)")
     parser.add_argument("--trunk-method", choices=["box-solve", "paper-cos"], default="box-solve",
                         help="diameter of a leaning trunk: solve the box for d (default) or the paper's width*cos(a)")
     parser.add_argument("--tree-depth", choices=["trunk", "whole-tree"], default="trunk",
                         help="depth for tree height: the trunk/graft matches (default) or the whole-tree box's match")
+    parser.add_argument("--tree-top", choices=["stereo", "box"], default="stereo",
+                        help="tree height's top: the first row of the whole-tree box at the stem's disparity "
+                             "(default) or the box's own top")
     parser.add_argument("--graft-width", choices=["narrower", "box", "edges"], default="narrower",
                         help="ground diameter from the graft box's width, the silhouette edges, or the narrower "
                              "of the two (default: both err wide with a detector)")
@@ -93,10 +99,14 @@ def run(args: argparse.Namespace) -> int:
         detector = load_detector(args.model, backend=args.backend, threads=args.threads, conf_thres=args.conf)
     if args.nms is not None:
         detector.merge_nms = args.nms == "merge"
+    if args.trunk_stack == "retile":
+        from applepheno.device.trunk_stack import TrunkStackSettings
+
+        detector.trunk_stack = TrunkStackSettings()
     opts = PipelineOptions(mode=args.mode, use_capture=not args.no_capture, calibration=calibration,
                            self_calibrate=args.self_calibrate,
                            measure=MeasureOptions(trunk_method=args.trunk_method, tree_depth=args.tree_depth,
-                                                  graft_width=args.graft_width))
+                                                  graft_width=args.graft_width, tree_top=args.tree_top))
     rows, fruits, failed = [], [], 0
     for item in tqdm(pairs, desc="measuring", unit="tree", disable=len(pairs) < 2 or not sys.stderr.isatty()):
         name = _name(item)

@@ -22,10 +22,12 @@ from applepheno.device.measure import (
     StemProbe,
     measure_tree,
     select_target,
+    stem_depth,
     stem_probes,
 )
 from applepheno.device.pair import RecordedPair, load_images, read_pair
 from applepheno.device.refine import stem_width
+from applepheno.device.tree_top import find_tree_top
 from applepheno.device.virtual_focal import (
     VirtualPair,
     choose_jpeg_reduction,
@@ -185,6 +187,31 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
     return StemEdges(trunk_w, trunk_probe, graft_w, graft_probe)
 
 
+def trim_tree_top(objects: list[ObjectDepth], vp: VirtualPair, main_cam, disparity_range: tuple[float, float],
+                  offset_px: float = 0.0) -> tuple[list[ObjectDepth], dict | None]:
+    """The target's whole-tree box with its top lowered to the first row of patches at the stem's disparity.
+
+    Returns the objects (that one box replaced) and what was done, or None where nothing could be tried."""
+    target = select_target(objects, main_cam)
+    trees = [o for o in target if o.cls_name == "whole_tree"]
+    depth, _ = stem_depth(target)
+    if not trees or depth is None:
+        return objects, None
+    tree, cam = trees[0], vp.camera
+    (x1, y1), (x2, y2) = cam.from_main_px([tree.box[:2], tree.box[2:]])
+    stem_disp = cam.focal_px * cam.baseline_length_mm / depth + offset_px
+    top = find_tree_top(vp.main, vp.ultrawide, (x1, y1, x2, y2), stem_disp, cam.baseline_dir, *disparity_range)
+    detail = {"method": "stereo", "box_top_px": round(tree.box[1], 1), "patch_px": round(top.patch_px / cam.main_scale),
+              "matches": top.matches_tried}
+    if top.y_px is None or top.y_px <= y1:
+        detail["reason"] = top.reason or "the box's own top row is tree"
+        return objects, detail
+    new_top = float(cam.to_main_px([[0.0, top.y_px]])[0][1])
+    detail["trimmed_px"] = round(new_top - tree.box[1], 1)
+    trimmed = replace(tree, box=(tree.box[0], new_top, tree.box[2], tree.box[3]))
+    return [trimmed if o is tree else o for o in objects], detail
+
+
 def decode_pair(pair: RecordedPair, opts: PipelineOptions):
     """Decode both photos, the main one as small as the working focal allows, the two in parallel."""
     if opts.mode == "paper":
@@ -262,7 +289,12 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     ]
     down = pair.gravity_main if opts.use_capture else None
     edges = read_stem_edges(vp, select_target(objects, pair.main.intrinsics), pair.main.intrinsics, opts.measure)
+    top_detail = None
+    if opts.measure.tree_top == "stereo":
+        objects, top_detail = trim_tree_top(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px)
     phen = measure_tree(objects, pair.main.intrinsics, opts.measure, down, edges)
+    if top_detail is not None and phen.tree_height.value_mm is not None:
+        phen.tree_height.detail["top"] = top_detail
     t5 = time.perf_counter()
     timings["measure"] = (t5 - t4) * 1000
     timings["total"] = (t5 - t0) * 1000

@@ -49,6 +49,34 @@ def test_stem_depth_within_2_percent_of_truth(full_res_pair):
     assert len(stem) >= 3
 
 
+def test_stereo_top_trims_a_loose_whole_tree_box(full_res_pair):
+    """A whole-tree box 15 % too tall at the top (the detector's typical slack) reads the height that much too
+    tall; the stereo top brings it back to the tree's own first row."""
+    from dataclasses import replace
+
+    from applepheno.device.measure import MeasureOptions
+    from applepheno.device.pipeline import PipelineOptions
+
+    oracle = OracleDetector(full_res_pair / "truth.json")
+
+    def loose(image):
+        out = []
+        for d in oracle(image):
+            if d.name == "whole_tree":
+                x1, y1, x2, y2 = d.box
+                d = replace(d, box=(x1, max(0.0, y1 - 0.15 * (y2 - y1)), x2, y2))
+            out.append(d)
+        return out
+
+    as_boxed = PipelineOptions(measure=MeasureOptions(tree_top="box"))
+    exact = run_pair(full_res_pair, oracle, as_boxed).phenotypes.tree_height.value_mm  # the true box
+    box = run_pair(full_res_pair, loose, as_boxed).phenotypes
+    stereo = run_pair(full_res_pair, loose).phenotypes
+    assert box.tree_height.value_mm > 1.1 * exact
+    assert stereo.tree_height.value_mm == pytest.approx(exact, rel=0.03)
+    assert stereo.tree_height.detail["top"]["method"] == "stereo" and stereo.tree_height.detail["top"]["trimmed_px"] > 0
+
+
 def test_runtime_never_reads_truth(small_pairs, tmp_path):
     detector = load_detector(MODEL, backend="ncnn")
     pair = next(small_pairs.glob("tree_*"))
