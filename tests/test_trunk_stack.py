@@ -78,3 +78,18 @@ def test_leaning_stack_follows_its_boxes_across():
     centre = (new[:, 0] + new[:, 2]) / 2
     assert np.all(np.diff(centre[np.argsort(-new[:, 3])]) > 0)  # higher sections sit further right
     assert box_iou_np(labels, new).max(1).min() > 0.6
+
+
+def test_validation_and_bench_apply_it_by_class_name():
+    from applepheno.bench.trunk_stack import trunk_ap
+    from applepheno.train.val import apply_trunk_stack
+
+    labels = _sections(100, 500, 7)
+    boxes, scores = _grid_detections(labels)
+    det = np.c_[boxes, scores, np.full(len(boxes), TRUNK)]
+    names = ["fruit", "graft", "trunk", "whole_tree"]
+    assert np.array_equal(apply_trunk_stack(det, ["a", "b", "c", "d"], TrunkStackSettings()), det)  # no trunk
+    assert np.array_equal(apply_trunk_stack(det, names, None), det)
+    assert len(apply_trunk_stack(det, names, TrunkStackSettings())) == len(det) + len(labels)
+    pairs = [(det, np.c_[np.full(len(labels), TRUNK), labels])]
+    assert trunk_ap(pairs, names, TrunkStackSettings())[0] > 0.99 > trunk_ap(pairs, names, None)[0]
