@@ -13,6 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from applepheno.device.geometry import Intrinsics
 from applepheno.device.matching import CLASS_OPTIONS, MatchResult, disparity_range_px, match_box
 from applepheno.device.measure import (
     MeasureOptions,
@@ -187,7 +188,8 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
     return StemEdges(trunk_w, trunk_probe, graft_w, graft_probe)
 
 
-def trim_tree_top(objects: list[ObjectDepth], vp: VirtualPair, main_cam, disparity_range: tuple[float, float],
+def trim_tree_top(objects: list[ObjectDepth], vp: VirtualPair, main_cam: Intrinsics,
+                  disparity_range: tuple[float, float],
                   offset_px: float = 0.0) -> tuple[list[ObjectDepth], dict | None]:
     """The target's whole-tree box with its top lowered to the first row of patches at the stem's disparity.
 
