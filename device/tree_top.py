@@ -61,15 +61,17 @@ def find_tree_top(main_img: np.ndarray, target_img: np.ndarray, box: tuple[float
     h, w = y2 - y1, x2 - x1
     p = int(np.clip(opts.patch_frac * h, opts.min_patch_px, opts.max_patch_px))
     step = max(1, p // 2)
-    gray = main_img if main_img.ndim == 2 else cv2.cvtColor(main_img, cv2.COLOR_BGR2GRAY)
     tol = max(1.0, opts.disparity_tol * stem_disparity_px)
     xs = range(max(0, int(x1 + opts.side_frac * w)), int(x2 - opts.side_frac * w - p) + 1, step)
-    y, rows, tried = max(0, int(round(y1))), 0, 0
-    while y + p <= gray.shape[0] and y < y1 + opts.scan_frac * h:
+    y0 = y = max(0, int(round(y1)))
+    band = main_img[y0:int(y1 + opts.scan_frac * h) + p]  # only the scanned rows need grey levels
+    gray = band if band.ndim == 2 else cv2.cvtColor(band, cv2.COLOR_BGR2GRAY)
+    rows, tried = 0, 0
+    while y + p <= main_img.shape[0] and y < y1 + opts.scan_frac * h:
         rows += 1
         hits = 0
         for x in xs:
-            patch = gray[y:y + p, x:x + p].astype(np.float32)
+            patch = gray[y - y0:y - y0 + p, x:x + p].astype(np.float32)
             if patch.shape != (p, p) or patch.std() < opts.min_std:
                 continue
             if not _two_dimensional(patch, opts.min_corner_ratio):
