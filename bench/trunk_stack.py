@@ -3,7 +3,8 @@
 The checkpoint runs once over the split(s) at validation thresholds (conf 0.001, IoU 0.6, raw trunk boxes);
 each setting is then applied to the same detections and scored with train.metrics. Choose settings on images
 no model trained on, not on the split that reports the mAP: the shipped ones were chosen on 120 fresh renders
-(`applepheno sim dataset --images 120 --seed 7 --out data/sim120-1280-tune --imgsz 1280`, split train+val).
+(`applepheno sim dataset --images 120 --seed 7 --out data/sim120-1280-tune --imgsz 1280`, split train+val;
+the alternative lattices also on seed 8, `--out data/sim120-1280-tune8`).
 
     python -m applepheno.bench.trunk_stack --weights models/yolov5s-apple.pt --data data/sim120-1280-tune \
         --split train+val
@@ -57,18 +58,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--pitch", type=float, nargs="+", default=[0.74, 0.77, 0.8, 0.83, 0.86])
     p.add_argument("--min-score", type=float, nargs="+", default=[0.25, 0.4, 0.55])
     p.add_argument("--demote", type=float, nargs="+", default=[0.3, 0.5, 0.7])
+    p.add_argument("--alternate", type=float, nargs="+", default=[0.0, 0.8],
+                   help="score factors of the alternative lattices (0: none)")
+    p.add_argument("--pitch-spread", type=float, nargs="+", default=[0.07],
+                   help="alternative lattices at pitch x (1 -+ this)")
+    p.add_argument("--graft-offset", type=float, nargs="+", default=[-1.0],
+                   help="start from the graft box's top lowered by this many pitches (negative: the trunk box)")
     a = p.parse_args(argv)
     pairs, names = raw_predictions(a.weights, a.data, a.split.split("+"))
     trunk, map50 = trunk_ap(pairs, names, None)
     default = TrunkStackSettings()
     print(f"{len(pairs)} images of {a.data} ({a.split}), {a.weights}")
-    print("| pitch / height | min score | demote | trunk AP@0.5 | mAP@0.5 |\n|---|---|---|---|---|")
-    print(f"| raw boxes | | | {100 * trunk:.2f} | {100 * map50:.2f} |")
-    for pitch, smin, dem in itertools.product(a.pitch, a.min_score, a.demote):
-        s = TrunkStackSettings(min_score=smin, pitch_over_height=pitch, demote=dem)
+    print("| pitch / height | min score | demote | alternatives | pitch spread | graft offset | trunk AP@0.5 | "
+          "mAP@0.5 |\n|---|---|---|---|---|---|---|---|")
+    print(f"| raw boxes | | | | | | {100 * trunk:.2f} | {100 * map50:.2f} |")
+    for pitch, smin, dem, alt, spread, graft in itertools.product(a.pitch, a.min_score, a.demote, a.alternate,
+                                                                  a.pitch_spread, a.graft_offset):
+        s = TrunkStackSettings(min_score=smin, pitch_over_height=pitch, demote=dem, alternate=alt,
+                               pitch_spread=spread, graft_offset=graft if graft >= 0 else None)
         trunk, map50 = trunk_ap(pairs, names, s)
         mark = " (default)" if s == default else ""
-        print(f"| {pitch:g} | {smin:g} | {dem:g}{mark} | {100 * trunk:.2f} | {100 * map50:.2f} |")
+        print(f"| {pitch:g} | {smin:g} | {dem:g} | {alt:g} | {spread:g} | {graft if graft >= 0 else '-'}{mark} | "
+              f"{100 * trunk:.2f} | {100 * map50:.2f} |")
     return 0
 
 

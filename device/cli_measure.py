@@ -31,7 +31,7 @@ def register(parser: argparse.ArgumentParser) -> None:
                              "(YOLOv5's merge-NMS, the default); greedy: the top box as it is")
     parser.add_argument("--trunk-stack", choices=["raw", "retile"], default="raw",
                         help="trunk boxes: the detector's own (default) or each stack re-tiled into evenly spaced "
-                             "sections, as validation scores them (reads the trunk worse)")
+                             "sections, as validation lays its first lattice (reads the trunk worse)")
     parser.add_argument("--mode", choices=["fast", "paper"], default="fast",
                         help="virtual focal: fast (working focal, reduced decode) or paper (VFSF at full resolution)")
     parser.add_argument("--trunk-method", choices=["box-solve", "paper-cos"], default="box-solve",
@@ -102,7 +102,8 @@ def run(args: argparse.Namespace) -> int:
     if args.trunk_stack == "retile":
         from applepheno.device.trunk_stack import TrunkStackSettings
 
-        detector.trunk_stack = TrunkStackSettings()
+        # One box per section: the alternative lattices only help validation's ranking.
+        detector.trunk_stack = TrunkStackSettings(alternate=0.0)
     opts = PipelineOptions(mode=args.mode, use_capture=not args.no_capture, calibration=calibration,
                            self_calibrate=args.self_calibrate,
                            measure=MeasureOptions(trunk_method=args.trunk_method, tree_depth=args.tree_depth,

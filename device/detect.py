@@ -184,7 +184,8 @@ def postprocess(heads: list[np.ndarray], spec: ModelSpec, lb: Letterbox, conf_th
         trunk = spec.names.index("trunk")
         # Re-tiling averages a whole stack; it is set for the greedy boxes (merged ones come out shorter).
         kept[kept_cls == trunk] = xyxy[idx][kept_cls == trunk]
-        kept, kept_score, kept_cls = retile_trunks(kept, kept_score, kept_cls, trunk, trunk_stack)
+        graft = spec.names.index("graft") if "graft" in spec.names else None
+        kept, kept_score, kept_cls = retile_trunks(kept, kept_score, kept_cls, trunk, trunk_stack, graft)
         above = kept_score > thres[kept_cls]  # a replaced box may now fall under the threshold
         kept, kept_score, kept_cls = kept[above], kept_score[above], kept_cls[above]
     boxes = lb.boxes_to_original(kept)

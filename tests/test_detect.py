@@ -131,7 +131,7 @@ def test_trunk_stacks_are_retiled_from_the_greedy_boxes_and_cut_at_the_threshold
     for h in heads:
         h.reshape(3, 9, *h.shape[1:])[:, 4] -= 5.0  # under max_det boxes after NMS: no cut to reproduce
     lb = letterbox(np.zeros((320, 320, 3), np.uint8), (320, 320))[1]
-    settings = TrunkStackSettings(min_score=0.3)
+    settings = TrunkStackSettings(min_score=0.3, graft_offset=None)  # the trunk rows alone decide
     got = postprocess(heads, plain_spec, lb, 0.25, 0.45, merge=True, trunk_stack=settings)
     merged = postprocess(heads, plain_spec, lb, 0.25, 0.45, merge=True)
     trunk = plain_spec.names.index("trunk")

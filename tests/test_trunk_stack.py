@@ -44,7 +44,7 @@ def test_retiled_sections_land_on_the_labels_and_rank_first():
     classes = np.full(len(boxes), TRUNK)
     assert len(boxes) > 1.5 * len(labels)  # about two boxes per section: the case re-tiling is for
 
-    out_b, out_s, out_c = retile_trunks(boxes, scores, classes, TRUNK)
+    out_b, out_s, out_c = retile_trunks(boxes, scores, classes, TRUNK, TrunkStackSettings(alternate=0.0))
     new = out_b[len(boxes):]
     assert len(new) == len(labels)
     assert box_iou_np(labels, new).max(1).min() > 0.9
@@ -90,6 +90,48 @@ def test_validation_and_bench_apply_it_by_class_name():
     names = ["fruit", "graft", "trunk", "whole_tree"]
     assert np.array_equal(apply_trunk_stack(det, ["a", "b", "c", "d"], TrunkStackSettings()), det)  # no trunk
     assert np.array_equal(apply_trunk_stack(det, names, None), det)
-    assert len(apply_trunk_stack(det, names, TrunkStackSettings())) == len(det) + len(labels)
+    assert len(apply_trunk_stack(det, names, TrunkStackSettings(alternate=0.0))) == len(det) + len(labels)
     pairs = [(det, np.c_[np.full(len(labels), TRUNK), labels])]
     assert trunk_ap(pairs, names, TrunkStackSettings())[0] > 0.99 > trunk_ap(pairs, names, None)[0]
+
+
+def test_alternative_lattices_rank_under_the_first_and_catch_a_pitch_it_misjudged():
+    labels = _sections(100, 500, 9)
+    boxes, scores = _grid_detections(labels)
+    boxes[1:, 1] -= 3.0  # boxes 10 % taller than the labels: the first lattice's pitch is 10 % long
+    classes = np.full(len(boxes), TRUNK)
+    first = retile_trunks(boxes, scores, classes, TRUNK, TrunkStackSettings(alternate=0.0))
+    out_b, out_s, _ = retile_trunks(boxes, scores, classes, TRUNK)
+    n_first = len(first[0]) - len(boxes)
+    assert np.allclose(out_b[:len(first[0])], first[0])  # the first lattice comes first, unchanged
+    alt_b, alt_s = out_b[len(first[0]):], out_s[len(first[0]):]
+    assert len(alt_b) > 0 and alt_s.max() < first[1][len(boxes):].max()
+    assert box_iou_np(alt_b, out_b[len(boxes):len(first[0])]).max() < TrunkStackSettings().alternate_iou
+    # with the pitch off by 10 %, the top sections drift off the labels; the shorter-pitch lattice finds them
+    hit = lambda b: int((box_iou_np(labels, b).max(1) >= 0.5).sum())  # noqa: E731
+    assert hit(out_b[len(boxes):]) > hit(out_b[len(boxes):len(boxes) + n_first])
+    gt = np.c_[np.full(len(labels), TRUNK), labels]
+    ap = lambda o: compute_metrics([(np.c_[o[0], o[1], o[2]], gt)], ["f", "g", "trunk", "w"]).ap[TRUNK, 0]  # noqa: E731
+    assert ap(retile_trunks(boxes, scores, classes, TRUNK)) > ap(first)
+
+
+def test_a_graft_box_can_start_the_lattice_when_the_lowest_trunk_box_is_off():
+    labels = _sections(100, 500, 6)
+    boxes, scores = _grid_detections(labels)
+    boxes[0, [1, 3]] -= 0.3 * PITCH  # the graft-pinned box sits a third of a pitch high
+    offset = 0.29
+    graft = np.array([[96.0, 500 - offset * PITCH, 118.0, 500 - offset * PITCH + 25.0]])
+    allb = np.concatenate([boxes, graft])
+    cls = np.r_[np.full(len(boxes), TRUNK), 1]
+    sc = np.r_[scores, 0.9]
+    s = TrunkStackSettings(graft_offset=offset, alternate=0.0)
+    own = retile_trunks(allb, sc, cls, TRUNK, TrunkStackSettings(alternate=0.0), graft_cls=1)[0][len(allb):]
+    anchored = retile_trunks(allb, sc, cls, TRUNK, s, graft_cls=1)[0][len(allb):]
+    unpaired = retile_trunks(allb, sc, cls, TRUNK, s)[0][len(allb):]  # no graft class given: trunk start
+    assert box_iou_np(labels, anchored).max(1).min() > 0.9
+    assert box_iou_np(labels, own).max(1).min() < 0.7
+    assert np.allclose(unpaired, own)
+    far = graft.copy()
+    far[:, [0, 2]] += 200.0  # a graft box of another tree does not anchor this stack
+    moved = retile_trunks(np.concatenate([boxes, far]), sc, cls, TRUNK, s, graft_cls=1)[0][len(allb):]
+    assert np.allclose(moved, own)

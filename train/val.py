@@ -40,7 +40,8 @@ def apply_trunk_stack(det: np.ndarray, names: list[str], settings: TrunkStackSet
     """(n, 6) detections with the trunk stacks re-tiled (device/trunk_stack.py), if the model has a trunk."""
     if settings is None or "trunk" not in names or not len(det):
         return det
-    boxes, scores, classes = retile_trunks(det[:, :4], det[:, 4], det[:, 5], names.index("trunk"), settings)
+    graft = names.index("graft") if "graft" in names else None
+    boxes, scores, classes = retile_trunks(det[:, :4], det[:, 4], det[:, 5], names.index("trunk"), settings, graft)
     return np.concatenate((boxes, scores[:, None], classes[:, None]), 1)
 
 
