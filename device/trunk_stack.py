@@ -139,7 +139,7 @@ def retile_trunks(boxes: np.ndarray, scores: np.ndarray, classes: np.ndarray, tr
                   settings: TrunkStackSettings = TrunkStackSettings(),
                   graft_cls: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Detections (xyxy, score, class) with each trunk stack re-tiled; other classes pass unchanged. With
-    `graft_cls`, a graft box under a stack anchors its sections.
+    `graft_cls` given and `settings.graft_offset` set, a graft box under a stack starts its first lattice.
 
     The re-tiled sections are appended after the input rows; the stack's own boxes stay, scores lowered."""
     scores = scores.copy()
