@@ -144,7 +144,7 @@ def retile_trunks(boxes: np.ndarray, scores: np.ndarray, classes: np.ndarray, tr
     The re-tiled sections are appended after the input rows; the stack's own boxes stay, scores lowered."""
     scores = scores.copy()
     grafts = None
-    if graft_cls is not None:
+    if graft_cls is not None and settings.graft_offset is not None:
         g = (classes == graft_cls) & (scores >= settings.graft_min_score)
         grafts = np.concatenate([boxes[g], scores[g, None]], 1)
     strong = np.flatnonzero((classes == trunk_cls) & (scores >= settings.min_score))
