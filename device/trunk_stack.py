@@ -96,15 +96,10 @@ def _lattice(boxes: np.ndarray, scores: np.ndarray, h: float, bottom: float, pit
     return np.array(out_boxes).reshape(-1, 4), np.array(out_scores)
 
 
-def graft_under(boxes: np.ndarray, grafts: np.ndarray, bottom: float, h: float) -> np.ndarray | None:
-    """The best-scoring graft row (x1 y1 x2 y2 score) centred under the stack, within a stack width across
+def _graft_under(grafts: np.ndarray, centre_x: float, width: float, bottom: float, h: float) -> np.ndarray | None:
+    """The best-scoring graft row (x1 y1 x2 y2 score) within a stack width of the stack's low centre across
     and with its top within a box height of the stack's bottom; None if there is none."""
-    if not len(grafts):
-        return None
-    low = boxes[boxes[:, 3] >= boxes[:, 3].max() - 0.5 * h]
-    centre = 0.5 * (low[:, 0] + low[:, 2]).mean()
-    width = float((boxes[:, 2] - boxes[:, 0]).mean())
-    ok = (np.abs(0.5 * (grafts[:, 0] + grafts[:, 2]) - centre) < width) & (np.abs(grafts[:, 1] - bottom) < h)
+    ok = (np.abs(0.5 * (grafts[:, 0] + grafts[:, 2]) - centre_x) < width) & (np.abs(grafts[:, 1] - bottom) < h)
     return grafts[ok][np.argmax(grafts[ok, 4])] if ok.any() else None
 
 
@@ -117,8 +112,9 @@ def retile_stack(boxes: np.ndarray, scores: np.ndarray, s: TrunkStackSettings,
     trunk_bottom = float(boxes[low[np.argmax(scores[low])], 3])  # the graft-pinned section
     pitch = s.pitch_over_height * h
     starts = [trunk_bottom]
-    if s.graft_offset is not None and grafts is not None:
-        graft = graft_under(boxes, grafts, trunk_bottom, h)
+    if s.graft_offset is not None and grafts is not None and len(grafts):
+        centre_x = float(0.5 * (boxes[low, 0] + boxes[low, 2]).mean())
+        graft = _graft_under(grafts, centre_x, float((boxes[:, 2] - boxes[:, 0]).mean()), trunk_bottom, h)
         if graft is not None:
             starts.insert(0, float(graft[1]) + s.graft_offset * pitch)
     tries = [(starts[0], pitch, 1.0)]
