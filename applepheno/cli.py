@@ -14,11 +14,11 @@ from applepheno.errors import UserError
 
 # name -> (module, one-line help). Keep the help here so `applepheno --help` imports nothing heavy.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "profile": ("applepheno.device.cli_profile", "list or show phone profiles"),
-    "pair": ("applepheno.device.cli_pair", "inspect a recorded camera pair"),
-    "measure": ("applepheno.device.cli_measure", "measure the five phenotypes of recorded pairs"),
-    "evaluate": ("applepheno.device.cli_evaluate", "compare measured phenotypes with ground truth"),
-    "calibrate": ("applepheno.device.cli_calibrate", "estimate a phone's camera-pair calibration"),
+    "profile": ("applepheno.device.cli.profile", "list or show phone profiles"),
+    "pair": ("applepheno.device.cli.pair", "inspect a recorded camera pair"),
+    "measure": ("applepheno.device.cli.measure", "measure the five phenotypes of recorded pairs"),
+    "evaluate": ("applepheno.device.cli.evaluate", "compare measured phenotypes with ground truth"),
+    "calibrate": ("applepheno.device.cli.calibrate", "estimate a phone's camera-pair calibration"),
     "sim": ("applepheno.sim.cli", "render synthetic orchard pairs and datasets"),
     "train": ("applepheno.train.cli", "train the YOLOv5s detector"),
     "val": ("applepheno.train.cli_val", "validate a detector checkpoint (mAP)"),

@@ -29,11 +29,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from applepheno.device import calibration as cal
-from applepheno.device.camera2 import android_undistort_points, euler_deg_from_rotation, opencv_from_android_distortion
+from applepheno.device.capture.camera2 import (
+    android_undistort_points,
+    euler_deg_from_rotation,
+    opencv_from_android_distortion,
+)
+from applepheno.device.capture.pair import find_pairs, load_images, read_pair
 from applepheno.device.geometry import Intrinsics
-from applepheno.device.pair import find_pairs, load_images, read_pair
-from applepheno.device.virtual_focal import choose_jpeg_reduction
+from applepheno.device.stereo import calibration as cal
+from applepheno.device.stereo import rotation as relrot
+from applepheno.device.stereo.virtual_focal import choose_jpeg_reduction
 
 
 def per_axis_error_deg(r_est: np.ndarray, r_true: np.ndarray) -> np.ndarray:
@@ -45,14 +50,14 @@ def truth_weak_calibration(truth: dict, baseline_mm: tuple, off_deg: float = 0.2
     """Stand-in for a per-unit far-scene calibration: the rendered weak angle and distortion exactly, the
     two well-observed angles off by `off_deg` each, so the per-pair refinement has to find them."""
     r_true = np.array(truth["camera"]["rotation_main_from_uw"])
-    w = cal.weak_axis_vector(baseline_mm)
+    w = relrot.weak_axis_vector(baseline_mm)
     u, _, _ = np.linalg.svd(np.eye(3) - np.outer(w, w))
     turn, _ = cv2.Rodrigues(np.radians(off_deg) * (u[:, 0] + u[:, 1]))
     r = turn @ r_true
     kappa = tuple(truth["knobs"]["drawn"]["uw_distortion_android_upright"])
     dist_cv = opencv_from_android_distortion(kappa)[0] if any(kappa) else None
     return cal.Calibration("truth-weak", r, euler_deg_from_rotation(r), (0.0, 0.0, 0.0),
-                           cal.weak_axis_name(baseline_mm), 0.0, math.nan, False, 1.0, tuple(baseline_mm), 1,
+                           relrot.weak_axis_name(baseline_mm), 0.0, math.nan, False, 1.0, tuple(baseline_mm), 1,
                            math.nan, source="truth (weak angle and distortion)", uw_distortion_android=kappa,
                            uw_distortion_opencv=dist_cv)
 
@@ -115,12 +120,12 @@ def graft_depth_error_pct(truth: dict, r_est: np.ndarray, kappa_est: tuple | Non
     return float(100 * (z_est - x[2]) / x[2])
 
 
-def evaluate_pair(folder: Path, opts: cal.EstimateOptions, mode: str = "self") -> dict:
+def evaluate_pair(folder: Path, opts: relrot.EstimateOptions, mode: str = "self") -> dict:
     truth = json.loads((folder / "truth.json").read_text())
     r_true = np.array(truth["camera"]["rotation_main_from_uw"])
     pair = read_pair(folder)
     mi, ui = pair.main.intrinsics, pair.ultrawide.intrinsics
-    cam = cal.feature_camera(mi, ui, opts.max_side_px, opts.upsample)
+    cam = relrot.feature_camera(mi, ui, opts.max_side_px, opts.upsample)
     reduce = choose_jpeg_reduction(mi.width_px, mi.width_px * cam.focal_px / mi.focal_px)
     main_img, uw_img, main_dec, uw_dec = load_images(pair, main_reduce=reduce)
     t0 = time.perf_counter()
@@ -128,7 +133,7 @@ def evaluate_pair(folder: Path, opts: cal.EstimateOptions, mode: str = "self") -
     if mode == "truth-weak":
         calib = truth_weak_calibration(truth, pair.baseline_mm)
     elif mode == "far-scene":
-        far = far_scene_capture(truth, cal.feature_camera(mi, ui, opts.max_side_px, 1.0), ui, pair.baseline_mm,
+        far = far_scene_capture(truth, relrot.feature_camera(mi, ui, opts.max_side_px, 1.0), ui, pair.baseline_mm,
                                 seed=len(str(folder)))
         calib = cal.calibrate([far], phone=pair.phone or "", opts=opts)
     est = cal.refine_per_pair(main_img, main_dec, uw_img, uw_dec, pair.baseline_mm, calib, opts=opts)
@@ -138,7 +143,7 @@ def evaluate_pair(folder: Path, opts: cal.EstimateOptions, mode: str = "self") -
            "misalign_deg": truth["camera"]["misalign_deg"], "distance_mm": truth["tree"]["distance_mm"]}
     if est.ok:
         err = per_axis_error_deg(est.R_main_from_uw, r_true)
-        weak = cal.AXES.index(est.weak_axis)
+        weak = relrot.AXES.index(est.weak_axis)
         out["error_deg"] = [float(e) for e in err]
         out["sigma_deg"] = list(est.sigma_deg)
         out["weak_axis"] = est.weak_axis
@@ -176,11 +181,11 @@ def summarise(rows: list[dict]) -> str:
     weak = ok[0]["weak_axis"]
     lines.append("| angle | median abs error (deg) | p90 abs error (deg) | max (deg) | median reported sigma (deg) |")
     lines.append("|---|---|---|---|---|")
-    for i, a in enumerate(cal.AXES):
-        tag = f"{a} ({cal.AXIS_NAMES[a]}{', weak' if a == weak else ''})"
+    for i, a in enumerate(relrot.AXES):
+        tag = f"{a} ({relrot.AXIS_NAMES[a]}{', weak' if a == weak else ''})"
         lines.append(f"| {tag} | {np.median(err[:, i]):.4f} | {np.percentile(err[:, i], 90):.4f} | "
                      f"{err[:, i].max():.4f} | {np.median(sig[:, i]):.4f} |")
-    strong = [i for i, a in enumerate(cal.AXES) if a != weak]
+    strong = [i for i, a in enumerate(relrot.AXES) if a != weak]
     within = all(np.median(err[:, i]) < 0.02 for i in strong)
     if ok[0].get("weak_fixed"):
         lines.append("(the weak angle was kept from the calibration, not estimated)")
@@ -213,13 +218,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--misalign-deg", type=float, default=0.5)
     ap.add_argument("--seed", type=int, default=11)
     ap.add_argument("--phone", default="xiaomi-10")
-    ap.add_argument("--upsample", type=float, default=cal.EstimateOptions.upsample,
+    ap.add_argument("--upsample", type=float, default=relrot.EstimateOptions.upsample,
                     help="feature camera focal <= ultra-wide focal * this (default %(default)s)")
     ap.add_argument("--mode", choices=("self", "truth-weak", "far-scene"), default="self",
                     help="self: per-pair self-calibration alone (must-show (c)); far-scene: calibrate from a far "
                          "capture of the same unit (rendered here), then refine per pair (stand-in for (b)); "
                          "truth-weak: refinement on top of the rendered weak angle and distortion")
-    ap.add_argument("--threshold-px", type=float, default=cal.EstimateOptions.threshold_px,
+    ap.add_argument("--threshold-px", type=float, default=relrot.EstimateOptions.threshold_px,
                     help="inlier Sampson distance, px at the feature focal (default %(default)s)")
     ap.add_argument("--json", type=Path, help="write the per-pair rows here")
     args = ap.parse_args(argv)
@@ -233,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     if not pairs:
         print(f"{folder}: no pairs", file=sys.stderr)
         return 2
-    opts = cal.EstimateOptions(upsample=args.upsample, threshold_px=args.threshold_px)
+    opts = relrot.EstimateOptions(upsample=args.upsample, threshold_px=args.threshold_px)
     rows = [evaluate_pair(p, opts, args.mode) for p in pairs]
     if args.json:
         args.json.write_text(json.dumps(rows, indent=1))

@@ -195,7 +195,7 @@ class Bench:
 
     def detect(self, floor_section: dict | None) -> dict:
         from applepheno.bench.detection import DetectConfig, add_ratios, bench_image, run_rounds
-        from applepheno.device.detect import find_sidecar, read_spec
+        from applepheno.device.detect.detector import find_sidecar, read_spec
 
         configs = []
         for sz, m in self.models.items():
@@ -302,7 +302,7 @@ class Bench:
         return {"result": iso.result, "peak_rss_mib": iso.peak_rss_mib, "threads": 1}
 
     def accuracy(self) -> dict:
-        from applepheno.device.evaluate import PHENOTYPES, Errors, evaluate, format_table3, report_json
+        from applepheno.device.measure.evaluate import PHENOTYPES, Errors, evaluate, format_table3, report_json
 
         csv = self.args.accuracy_csv
         if not csv.is_file():

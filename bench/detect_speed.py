@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from applepheno.device.detect import NcnnDetector, find_sidecar, read_spec
+from applepheno.device.detect.detector import NcnnDetector, find_sidecar, read_spec
 
 
 def _export_dir(model_dir: Path, hw: tuple[int, int], weights: str | Path | None) -> Path:

@@ -46,7 +46,7 @@ def _detect_child(sidecar: str, backend: str, threads: int, runs: int, warmup: i
 
     import cv2
 
-    from applepheno.device.detect import load_detector, preprocess
+    from applepheno.device.detect.detector import load_detector, preprocess
 
     t0 = time.perf_counter()
     det = load_detector(sidecar, backend=backend, threads=threads)

@@ -72,8 +72,8 @@ def detector_map50(sidecar: str | Path, backend: str, data_yaml: str | Path, spl
     `applepheno val` does by default, unless trunk_stack is False."""
     import cv2
 
-    from applepheno.device.detect import load_detector
-    from applepheno.device.trunk_stack import TrunkStackSettings
+    from applepheno.device.detect.detector import load_detector
+    from applepheno.device.detect.trunk_stack import TrunkStackSettings
     from applepheno.train.metrics import compute_metrics
 
     images = split_images(data_yaml, split)[:limit]

@@ -15,11 +15,11 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from applepheno.device import results as res
-from applepheno.device.evaluate import evaluate, format_table3, scatter_plots
-from applepheno.device.measure import MeasureOptions
-from applepheno.device.oracle import OracleDetector
-from applepheno.device.pair import find_pairs
+from applepheno.device.capture.pair import find_pairs
+from applepheno.device.detect.oracle import OracleDetector
+from applepheno.device.measure import results as res
+from applepheno.device.measure.evaluate import evaluate, format_table3, scatter_plots
+from applepheno.device.measure.phenotypes import MeasureOptions
 from applepheno.device.pipeline import PipelineOptions, run_pair
 
 

@@ -24,7 +24,7 @@ def _load_for_calibration(path: Path, input_hw: tuple[int, int]) -> np.ndarray |
     """Decode a photo no larger than needed: a large JPEG is DCT-reduced to about 2x the network input."""
     import cv2
 
-    from applepheno.device.images import read_image
+    from applepheno.device.capture.images import read_image
 
     probe = cv2.imread(str(path), cv2.IMREAD_REDUCED_COLOR_8)
     if probe is None:
@@ -46,7 +46,7 @@ class LetterboxCalibrationReader:
         self.spec, self.images, self.i, self.used = spec, list(images), 0, 0
 
     def get_next(self) -> dict | None:
-        from applepheno.device.detect import preprocess
+        from applepheno.device.detect.detector import preprocess
 
         while self.i < len(self.images):
             path = self.images[self.i]
@@ -74,7 +74,7 @@ def quantize_detector(sidecar_yaml: str | Path, calib_images: list[str | Path], 
         quantize_static,
     )
 
-    from applepheno.device.detect import find_sidecar, read_spec
+    from applepheno.device.detect.detector import find_sidecar, read_spec
 
     sidecar = find_sidecar(sidecar_yaml)
     spec = read_spec(sidecar)

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import cv2
 
-from applepheno.device.profiles import load_profile
+from applepheno.device.capture.profiles import load_profile
 from applepheno.sim import textures
 from applepheno.sim.dataset import render_training_image
 from applepheno.sim.pairs import pair_scene, render_pair, write_pair

@@ -1,4 +1,4 @@
-"""Trunk AP@0.5 with the raw boxes and with the stacks re-tiled (device/trunk_stack.py), over a grid of settings.
+"""Trunk AP@0.5 with the raw boxes and with the stacks re-tiled (device/detect/trunk_stack.py), over a grid of settings.
 
 The checkpoint runs once over the split(s) at validation thresholds (conf 0.001, IoU 0.6, raw trunk boxes);
 each setting is then applied to the same detections and scored with train.metrics. Choose settings on images
@@ -49,7 +49,7 @@ def trunk_ap(pairs: Pairs, names: list[str], settings) -> tuple[float, float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from applepheno.device.trunk_stack import TrunkStackSettings
+    from applepheno.device.detect.trunk_stack import TrunkStackSettings
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--weights", required=True, help="checkpoint from applepheno train")

@@ -35,13 +35,14 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from applepheno.device import calibration as cal
-from applepheno.device import results as res
-from applepheno.device.evaluate import PHENOTYPES, evaluate
-from applepheno.device.measure import MeasureOptions
-from applepheno.device.oracle import OracleDetector
+from applepheno.device.capture.profiles import load_profile
+from applepheno.device.detect.oracle import OracleDetector
+from applepheno.device.measure import results as res
+from applepheno.device.measure.evaluate import PHENOTYPES, evaluate
+from applepheno.device.measure.phenotypes import MeasureOptions
 from applepheno.device.pipeline import PipelineOptions, run_pair
-from applepheno.device.profiles import load_profile
+from applepheno.device.stereo import calibration as cal
+from applepheno.device.stereo import rotation as relrot
 from applepheno.sim.calibration_scene import make_calibration_capture
 from applepheno.sim.pairs import make_pair
 from applepheno.sim.scene import Knobs, unit_knobs
@@ -116,7 +117,7 @@ def study_units(args: argparse.Namespace) -> dict:
         far = out / "far" / f"unit_{u}"
         if not (far / "truth.json").exists():
             make_calibration_capture(profile, args.seed + u, far, args.scale, uk)
-        cap, _ = cal.capture_from_pair(far, args.phone, None, True, cal.EstimateOptions())
+        cap, _ = cal.capture_from_pair(far, args.phone, None, True, relrot.EstimateOptions())
         calib = cal.calibrate([cap], phone=profile.name)
         cal.save_calibration(calib, out / "far" / f"unit_{u}.yaml")
         r_true = np.array(json.loads((far / "truth.json").read_text())["camera"]["rotation_main_from_uw"])

@@ -22,7 +22,7 @@ PAPER_TREE_S = 10.0  # the paper: "within 10 s" per tree
 
 def ensure_pair(cache_dir: str | Path, phone: str, seed: int = 1, log=print, timeout_s: float = 900.0) -> Path:
     """The cached simulated pair folder for this phone, rendering it on first use."""
-    from applepheno.device.pair import find_pairs
+    from applepheno.device.capture.pair import find_pairs
 
     out = Path(cache_dir) / "pairs" / f"{phone}-seed{seed}"
     found = find_pairs(out) if out.is_dir() else []
@@ -59,7 +59,7 @@ class TruthBoxDetector:
                        for lb in truth["labels"]]
 
     def __call__(self, image_bgr):
-        from applepheno.device.detect import Detection
+        from applepheno.device.detect.detector import Detection
 
         self.detector(image_bgr)  # the network's cost stays in the detect stage
         s = image_bgr.shape[1] / self.main_width_px
@@ -69,7 +69,7 @@ class TruthBoxDetector:
 def _tree_child(pair: str, sidecar: str, backend: str, threads: int, runs: int, warmup: int,
                 truth_boxes: bool = False) -> dict:
     """In a child process: the pipeline on one pair, repeatedly; per-stage times and what it measured."""
-    from applepheno.device.detect import load_detector
+    from applepheno.device.detect.detector import load_detector
     from applepheno.device.pipeline import PipelineOptions, run_pair
 
     det = load_detector(sidecar, backend=backend, threads=threads)
@@ -91,7 +91,7 @@ def _tree_child(pair: str, sidecar: str, backend: str, threads: int, runs: int, 
     work_focal = d["virtual_camera"]["focal_px"]
     reduce = 1
     if opts.mode == "fast":
-        from applepheno.device.virtual_focal import choose_jpeg_reduction
+        from applepheno.device.stereo.virtual_focal import choose_jpeg_reduction
 
         reduce = choose_jpeg_reduction(main_i.width_px, main_i.width_px * work_focal / main_i.focal_px)
     return {"main_decode_reduction": reduce, "ultrawide_upscale": round(work_focal / uw_i.focal_px, 3),

@@ -13,9 +13,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from applepheno.device.capture.pair import RecordedPair, load_images, read_pair
 from applepheno.device.geometry import Intrinsics
-from applepheno.device.matching import CLASS_OPTIONS, MatchResult, disparity_range_px, match_box
-from applepheno.device.measure import (
+from applepheno.device.measure.phenotypes import (
     MeasureOptions,
     ObjectDepth,
     Phenotypes,
@@ -26,10 +26,10 @@ from applepheno.device.measure import (
     stem_depth,
     stem_probes,
 )
-from applepheno.device.pair import RecordedPair, load_images, read_pair
-from applepheno.device.refine import stem_width
-from applepheno.device.tree_top import find_tree_top
-from applepheno.device.virtual_focal import (
+from applepheno.device.measure.refine import stem_width
+from applepheno.device.measure.tree_top import find_tree_top
+from applepheno.device.stereo.matching import CLASS_OPTIONS, MatchResult, disparity_range_px, match_box
+from applepheno.device.stereo.virtual_focal import (
     VirtualPair,
     choose_jpeg_reduction,
     virtual_focal_fast,
@@ -46,7 +46,7 @@ class PipelineOptions:
     depth_max_mm: float = 10000.0
     use_capture: bool = True  # rectify with capture.json's rotation and distortion when present
     measure: MeasureOptions = field(default_factory=MeasureOptions)
-    calibration: object | None = None  # applepheno.device.calibration.Calibration
+    calibration: object | None = None  # applepheno.device.stereo.calibration.Calibration
     self_calibrate: bool = False
 
 
@@ -239,7 +239,7 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     vp = _virtual_pair(pair, main_img, uw_img, main_dec, uw_dec, rotation, distortion, opts)
     calib_flag = None
     if opts.self_calibrate:
-        from applepheno.device import calibration
+        from applepheno.device.stereo import calibration
 
         est = calibration.refine_per_pair(vp.main, vp.camera.intrinsics, uw_img, uw_dec, pair.baseline_mm,
                                           opts.calibration, prior_R=rotation, uw_distortion=distortion)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import yaml
 
-from applepheno.device.detect import SIDECAR_FORMAT  # one format, owned by its reader
+from applepheno.device.detect.detector import SIDECAR_FORMAT  # one format, owned by its reader
 from applepheno.errors import UserError
 
 INPUT_BLOB = "images"

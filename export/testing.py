@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 import torch
 
-from applepheno.device.letterbox import letterbox
+from applepheno.device.detect.letterbox import letterbox
 
 CLASS_NAMES = ["fruit", "graft", "trunk", "whole_tree"]
 SHARED_APPLES = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "apples" / "images"

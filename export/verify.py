@@ -17,7 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from applepheno.device.detect import (
+from applepheno.device.detect.detector import (
     NcnnDetector,
     OnnxRuntimeDetector,
     find_sidecar,
@@ -25,7 +25,7 @@ from applepheno.device.detect import (
     preprocess,
     read_spec,
 )
-from applepheno.device.nms import box_iou_one
+from applepheno.device.detect.nms import box_iou_one
 from applepheno.errors import UserError
 
 REPO = Path(__file__).resolve().parents[1]

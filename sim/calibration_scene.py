@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from applepheno.device.profiles import PhoneProfile
+from applepheno.device.capture.profiles import PhoneProfile
 from applepheno.sim.cameras import misalignment
 from applepheno.sim.pairs import RenderedPair, pair_scene, render_photos, write_pair
 from applepheno.sim.scene import Knobs, Scene

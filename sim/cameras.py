@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from applepheno.device.camera2 import rotation_from_euler_deg
+from applepheno.device.capture.camera2 import rotation_from_euler_deg
+from applepheno.device.capture.profiles import CameraSpec, PhoneProfile
 from applepheno.device.geometry import Intrinsics
-from applepheno.device.profiles import CameraSpec, PhoneProfile
 from applepheno.sim.scene import Rig
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from applepheno.device.profiles import load_profile
+from applepheno.device.capture.profiles import load_profile
 from applepheno.errors import UserError
 from applepheno.sim.scene import Knobs
 

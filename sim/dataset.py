@@ -17,7 +17,7 @@ import numpy as np
 import yaml
 from tqdm import tqdm
 
-from applepheno.device.profiles import list_profiles, load_profile
+from applepheno.device.capture.profiles import list_profiles, load_profile
 from applepheno.sim import sensor
 from applepheno.sim.cameras import make_cameras
 from applepheno.sim.pairs import atomic_write, vfov_half_deg

@@ -17,8 +17,8 @@ import numpy as np
 from PIL import Image
 from PIL.TiffImagePlugin import IFDRational
 
-from applepheno.device import camera2
-from applepheno.device.profiles import CameraSpec, PhoneProfile
+from applepheno.device.capture import camera2
+from applepheno.device.capture.profiles import CameraSpec, PhoneProfile
 from applepheno.sim import sensor
 from applepheno.sim.cameras import ViewCamera, make_cameras, misalignment, scaled_spec
 from applepheno.sim.render import Frame, render

@@ -7,7 +7,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from applepheno.device.profiles import list_profiles, load_profile
+from applepheno.device.capture.profiles import list_profiles, load_profile
 from applepheno.sim.pairs import pair_scene, render_pair
 from applepheno.sim.scene import Knobs
 

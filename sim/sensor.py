@@ -13,7 +13,7 @@ import math
 import cv2
 import numpy as np
 
-from applepheno.device.camera2 import android_undistort_points
+from applepheno.device.capture.camera2 import android_undistort_points
 from applepheno.sim.cameras import ViewCamera
 from applepheno.sim.scene import Rig
 

@@ -254,7 +254,7 @@ def scene_truth(scene: Scene, profile_name: str, main: ViewCamera, uw: ViewCamer
         "scale": scale,
         "units": "mm; px in the upright main image; 3D points in the main camera frame (X right, Y down, Z fwd)",
         "target_tree": scene.target,
-        # The target's phenotypes again at the top level, as device/evaluate.py reads them.
+        # The target's phenotypes again at the top level, as device/measure/evaluate.py reads them.
         **{k: v for k, v in tree_truth(scene, target, main).items()
            if k in ("trunk_diameter_mm", "ground_diameter_mm", "tree_height_mm")},
         "tree": tree_truth(scene, target, main),

@@ -141,8 +141,8 @@ def _images(folder, n, seed):
 
 def test_int8_quantizer_tracks_fp32_on_a_tiny_net(tmp_path):
     from applepheno.bench.quantize import quantize_detector, record_accuracy
-    from applepheno.device.detect import load_detector, preprocess
-    from applepheno.device.detect_int8 import int8_verdict, load_int8_detector
+    from applepheno.device.detect.detector import load_detector, preprocess
+    from applepheno.device.detect.int8 import int8_verdict, load_int8_detector
     from applepheno.errors import UserError
 
     side = _tiny_detector(tmp_path)

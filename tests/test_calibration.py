@@ -16,10 +16,12 @@ import pytest
 import yaml
 
 from applepheno.cli import main as cli_main
-from applepheno.device import calibration as cal
-from applepheno.device.camera2 import android_undistort_points, rotation_from_euler_deg
+from applepheno.device.capture.camera2 import android_undistort_points, rotation_from_euler_deg
+from applepheno.device.capture.profiles import load_profile
 from applepheno.device.geometry import Intrinsics
-from applepheno.device.profiles import load_profile
+from applepheno.device.measure import posture
+from applepheno.device.stereo import calibration as cal
+from applepheno.device.stereo import rotation as relrot
 from applepheno.errors import UserError
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
@@ -70,10 +72,10 @@ def far_pair(texture: np.ndarray, r_main_from_uw: np.ndarray, kappa: tuple | Non
 def test_known_rotation_homography_recovered(texture, baseline):
     r_true = rotation_from_euler_deg(*MISALIGN_DEG)
     main_img, main, uw_img, uw = far_pair(texture, r_true)
-    est = cal.estimate_rotation(main_img, main, uw_img, uw, baseline)
+    est = relrot.estimate_rotation(main_img, main, uw_img, uw, baseline)
     assert est.ok, est.reason
     err = per_axis_error_deg(est.R_main_from_uw, r_true)
-    weak = cal.AXES.index(est.weak_axis)
+    weak = relrot.AXES.index(est.weak_axis)
     assert est.weak_axis == ("x" if baseline[1] else "y")
     strong = [e for i, e in enumerate(err) if i != weak]
     assert max(abs(e) for e in strong) < 0.01, err
@@ -113,7 +115,7 @@ def test_unknown_ultrawide_distortion_is_estimated_with_the_rotation(texture):
     kappa = (0.045, 0.007, 0.0, 0.0, 0.0)
     r_true = rotation_from_euler_deg(*MISALIGN_DEG)
     main_img, main, uw_img, uw = far_pair(texture, r_true, kappa)
-    plain = cal.estimate_rotation(main_img, main, uw_img, uw, (0.0, 12.0, 0.0))
+    plain = relrot.estimate_rotation(main_img, main, uw_img, uw, (0.0, 12.0, 0.0))
     est = cal.refine_per_pair(main_img, main, uw_img, uw, (0.0, 12.0, 0.0), None)  # fits it: none is known
     assert est.ok and est.uw_distortion_android is not None
     assert est.uw_distortion_android[0] == pytest.approx(kappa[0], abs=0.005)
@@ -127,7 +129,7 @@ def test_unknown_ultrawide_distortion_is_estimated_with_the_rotation(texture):
                           estimate_offset=False)
     assert calib.uw_distortion_opencv is not None
     assert np.all(np.abs(per_axis_error_deg(calib.rotation_main_from_uw, r_true)) < 0.01)
-    again = cal.estimate_rotation(main_img, main, uw_img, uw, (0.0, 12.0, 0.0), calib.rotation_main_from_uw,
+    again = relrot.estimate_rotation(main_img, main, uw_img, uw, (0.0, 12.0, 0.0), calib.rotation_main_from_uw,
                                   uw_distortion=calib.uw_distortion_opencv, fix_weak=True)
     assert again.ok and again.rms_px < 0.3 and np.all(np.abs(per_axis_error_deg(again.R_main_from_uw, r_true)) < 0.01)
 
@@ -146,19 +148,19 @@ def test_refine_per_pair_keeps_the_weak_angle_of_the_calibration(texture):
     assert est.sigma_deg[0] == 0.004  # the weak angle's uncertainty is the calibration's
     # The refinement turned about the well-observed axes only.
     w = per_axis_error_deg(est.R_main_from_uw, r_calib)
-    assert abs(w @ cal.weak_axis_vector((0.0, 12.0, 0.0))) < 1e-4  # second order of two 0.2 degree turns
+    assert abs(w @ relrot.weak_axis_vector((0.0, 12.0, 0.0))) < 1e-4  # second order of two 0.2 degree turns
 
 
 def test_featureless_pairs_are_refused():
     cam = Intrinsics(600.0, 319.5, 239.5, 640, 480)
     grey = np.full((480, 640, 3), 128, np.uint8)
-    est = cal.estimate_rotation(grey, cam, grey, cam, (0.0, 12.0, 0.0))
+    est = relrot.estimate_rotation(grey, cam, grey, cam, (0.0, 12.0, 0.0))
     assert not est.ok and "too little texture" in est.reason
     # Blurred noise: a smooth surface (sky, a wall) with a little grain, the same in both photos.
     rng = np.random.default_rng(0)
     noise = cv2.GaussianBlur(rng.normal(128, 40, (480, 640)).astype(np.float32), (0, 0), 6)
     smooth = np.clip(noise, 0, 255).astype(np.uint8)
-    est = cal.estimate_rotation(smooth, cam, smooth, cam, (0.0, 12.0, 0.0))
+    est = relrot.estimate_rotation(smooth, cam, smooth, cam, (0.0, 12.0, 0.0))
     assert not est.ok and "too little texture" in est.reason
     assert est.n_inliers == 0
 
@@ -167,7 +169,7 @@ def test_mismatched_pairs_are_refused():
     cam = Intrinsics(600.0, 319.5, 319.5, 640, 640)
     refused = 0
     for a, b in zip(APPLES[10:16:2], APPLES[11:16:2]):
-        est = cal.estimate_rotation(cv2.imread(str(a)), cam, cv2.imread(str(b)), cam, (0.0, 12.0, 0.0))
+        est = relrot.estimate_rotation(cv2.imread(str(a)), cam, cv2.imread(str(b)), cam, (0.0, 12.0, 0.0))
         assert not est.ok
         assert est.reason.startswith(("mismatched pair", "too few feature matches")), est.reason
         assert "same scene" in est.reason
@@ -188,7 +190,7 @@ def test_calibration_round_trip(tmp_path):
     path = cal.save_calibration(calib, tmp_path / "calib.yaml")
     back = cal.load_calibration(path)
     assert back.phone == "xiaomi-10" and back.source == str(path)
-    assert cal.rotation_angle_deg(back.rotation_main_from_uw.T @ calib.rotation_main_from_uw) < 1e-6
+    assert relrot.rotation_angle_deg(back.rotation_main_from_uw.T @ calib.rotation_main_from_uw) < 1e-6
     assert back.disparity_offset_px == pytest.approx(0.35) and back.focal_px == pytest.approx(1901.8)
     assert back.disparity_offset_at(950.9) == pytest.approx(0.175, rel=1e-4)
     assert back.weak_axis == "x" and back.offset_estimated and back.n_captures == 2
@@ -271,11 +273,11 @@ def camera_from_world(pitch_deg: float, roll_deg: float) -> np.ndarray:
 @pytest.mark.parametrize("pitch, roll", [(0, 0), (10, 0), (-7, 0), (0, 5), (12, -4), (30, 20)])
 def test_pitch_and_roll_from_gravity(pitch, roll):
     down = camera_from_world(pitch, roll) @ np.array([0.0, 1.0, 0.0])
-    p, r = cal.pitch_roll_deg(down)
+    p, r = posture.pitch_roll_deg(down)
     assert p == pytest.approx(pitch, abs=1e-9) and r == pytest.approx(roll, abs=1e-9)
-    np.testing.assert_allclose(cal.down_from_pitch_roll(pitch, roll), down, atol=1e-12)
+    np.testing.assert_allclose(posture.down_from_pitch_roll(pitch, roll), down, atol=1e-12)
     # The accelerometer reading scaled: only the direction matters.
-    assert cal.pitch_roll_deg(9.81 * down) == pytest.approx((p, r))
+    assert posture.pitch_roll_deg(9.81 * down) == pytest.approx((p, r))
 
 
 def test_tree_height_along_gravity_for_a_pitched_phone():
@@ -284,15 +286,15 @@ def test_tree_height_along_gravity_for_a_pitched_phone():
     base_w, top_w = np.array([100.0, 1200.0, 2500.0]), np.array([100.0, -1800.0, 2500.0])
     base_c, top_c = rot @ base_w, rot @ top_w
     down = rot @ np.array([0.0, 1.0, 0.0])
-    assert cal.height_along_gravity_mm(top_c, base_c, down) == pytest.approx(3000.0, abs=1e-6)
+    assert posture.height_along_gravity_mm(top_c, base_c, down) == pytest.approx(3000.0, abs=1e-6)
     # The camera-frame y extent (what a sensor-plane measurement sees) is not the height.
     assert abs((base_c - top_c)[1] - 3000.0) > 40.0
-    v, h = cal.split_along_gravity_mm(top_c, base_c, down)
+    v, h = posture.split_along_gravity_mm(top_c, base_c, down)
     assert v == pytest.approx(3000.0) and h == pytest.approx(0.0, abs=1e-6)
     # The tree's vertical plane faces the camera's level viewing direction.
-    n = cal.vertical_plane_normal(down)
+    n = posture.vertical_plane_normal(down)
     assert abs(n @ down) < 1e-12 and n[2] > 0
-    lev = cal.level_rotation(down)
+    lev = posture.level_rotation(down)
     np.testing.assert_allclose(lev @ lev.T, np.eye(3), atol=1e-12)
     np.testing.assert_allclose(lev @ down, [0.0, 1.0, 0.0], atol=1e-12)
     assert np.linalg.det(lev) == pytest.approx(1.0)

@@ -15,9 +15,10 @@ import cv2
 import numpy as np
 import pytest
 
-from applepheno.device import calibration as cal
 from applepheno.device.geometry import Intrinsics
-from applepheno.device.stereo_data import read_calib
+from applepheno.device.stereo import calibration as cal
+from applepheno.device.stereo import rotation as relrot
+from applepheno.device.stereo.middlebury import read_calib
 
 STEREO = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "stereo"
 SCENES = ("Adirondack", "Motorcycle", "Piano", "Teddy")
@@ -34,7 +35,7 @@ def test_middlebury_rectified_pair_is_unrotated(scene):
     left = Intrinsics(k0[0, 0], k0[0, 2], k0[1, 2], w, h)
     right = Intrinsics(k1[0, 0], k1[0, 2], k1[1, 2], w, h)
     # im0 plays the main camera: the right camera's centre is at +baseline along x.
-    est = cal.estimate_rotation(im0, left, im1, right, (calib["baseline"], 0.0, 0.0))
+    est = relrot.estimate_rotation(im0, left, im1, right, (calib["baseline"], 0.0, 0.0))
     assert est.ok, est.reason
     assert est.weak_axis == "y"  # horizontal baseline: yaw moves points along the epipolar lines
     pitch, _, roll = est.angles_deg
@@ -96,7 +97,7 @@ def test_chessboard_rig_rotation_from_features(chessboard_rig):
     calib = cal.calibrate(captures, phone="opencv-rig", fit_distortion=False)
     assert calib.weak_axis == "y" and not calib.offset_estimated
     assert calib.n_captures >= 11
-    disagreement = cal.rotation_angle_deg(calib.rotation_main_from_uw.T @ r_chess)
+    disagreement = relrot.rotation_angle_deg(calib.rotation_main_from_uw.T @ r_chess)
     assert disagreement < 0.2, (calib.angles_deg, disagreement)
     # Per pair, the weak angle kept from the calibration and the two others refined on the pair alone.
     per_pair = []
@@ -104,7 +105,7 @@ def test_chessboard_rig_rotation_from_features(chessboard_rig):
         est = cal.refine_per_pair(cap.main_img, cap.main_intr, cap.uw_img, cap.uw_intr, baseline_mm, calib,
                                   fit_distortion=False)
         if est.ok:
-            per_pair.append(cal.rotation_angle_deg(est.R_main_from_uw.T @ r_chess))
+            per_pair.append(relrot.rotation_angle_deg(est.R_main_from_uw.T @ r_chess))
     assert len(per_pair) >= 11
     assert max(per_pair) < 0.2, per_pair
 
@@ -116,8 +117,8 @@ def test_orb_fallback_also_finds_the_identity():
     im0, im1 = cv2.imread(str(folder / "im0.png")), cv2.imread(str(folder / "im1.png"))
     h, w = im0.shape[:2]
     k0, k1 = calib["cam0"], calib["cam1"]
-    est = cal.estimate_rotation(im0, Intrinsics(k0[0, 0], k0[0, 2], k0[1, 2], w, h), im1,
+    est = relrot.estimate_rotation(im0, Intrinsics(k0[0, 0], k0[0, 2], k0[1, 2], w, h), im1,
                                 Intrinsics(k1[0, 0], k1[0, 2], k1[1, 2], w, h), (calib["baseline"], 0.0, 0.0),
-                                opts=cal.EstimateOptions(detector="orb"))
+                                opts=relrot.EstimateOptions(detector="orb"))
     assert est.ok and est.detector == "orb"
     assert abs(est.angles_deg[0]) < 0.05 and abs(est.angles_deg[2]) < 0.05, est.summary()

@@ -13,9 +13,10 @@ import cv2
 import numpy as np
 
 from applepheno.cli import main as cli_main
-from applepheno.device import calibration as cal
-from applepheno.device.pair import load_images, read_pair
-from applepheno.device.virtual_focal import choose_jpeg_reduction
+from applepheno.device.capture.pair import load_images, read_pair
+from applepheno.device.stereo import calibration as cal
+from applepheno.device.stereo import rotation as relrot
+from applepheno.device.stereo.virtual_focal import choose_jpeg_reduction
 
 
 def test_self_calibration_on_a_misaligned_sim_pair(tmp_path):
@@ -30,7 +31,7 @@ def test_self_calibration_on_a_misaligned_sim_pair(tmp_path):
     pair = read_pair(folder)
     assert pair.rotation_main_from_ultrawide is None and pair.ultrawide.distortion_opencv is None
     mi, ui = pair.main.intrinsics, pair.ultrawide.intrinsics
-    reduce = choose_jpeg_reduction(mi.width_px, mi.width_px * cal.feature_camera(mi, ui).focal_px / mi.focal_px)
+    reduce = choose_jpeg_reduction(mi.width_px, mi.width_px * relrot.feature_camera(mi, ui).focal_px / mi.focal_px)
     main_img, uw_img, main_dec, uw_dec = load_images(pair, main_reduce=reduce)
 
     est = cal.refine_per_pair(main_img, main_dec, uw_img, uw_dec, pair.baseline_mm, None)

@@ -12,9 +12,9 @@ import pytest
 import yaml
 
 from applepheno.cli import main
-from applepheno.device.exif import write_exif_jpeg
-from applepheno.device.images import stored_from_upright
-from applepheno.device.profiles import profiles_dir
+from applepheno.device.capture.exif import write_exif_jpeg
+from applepheno.device.capture.images import stored_from_upright
+from applepheno.device.capture.profiles import profiles_dir
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"
 ME = SHARED / "data" / "exif" / "metadata-extractor"

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import torch
 
-from applepheno.device.detect import decode, load_detector, postprocess, preprocess, read_spec
-from applepheno.device.letterbox import letterbox
-from applepheno.device.nms import batched_nms
+from applepheno.device.detect.detector import decode, load_detector, postprocess, preprocess, read_spec
+from applepheno.device.detect.letterbox import letterbox
+from applepheno.device.detect.nms import batched_nms
 from applepheno.errors import UserError
 from applepheno.export.build import export_ncnn
 from applepheno.export.testing import lively_model
@@ -122,9 +122,9 @@ def test_per_class_thresholds_equal_each_class_at_its_own(plain_spec):
 
 
 def test_trunk_stacks_are_retiled_from_the_greedy_boxes_and_cut_at_the_threshold(plain_spec):
-    """Device wiring of device/trunk_stack.py: after class-wise NMS the trunk rows are the greedy boxes
+    """Device wiring of device/detect/trunk_stack.py: after class-wise NMS the trunk rows are the greedy boxes
     (merge-NMS only for the other classes), re-tiled, and boxes whose lowered score fell under conf dropped."""
-    from applepheno.device.trunk_stack import TrunkStackSettings, retile_trunks
+    from applepheno.device.detect.trunk_stack import TrunkStackSettings, retile_trunks
 
     rng = np.random.default_rng(3)
     heads = [rng.normal(0, 2, (27, 320 // s, 320 // s)).astype(np.float32) for s in (8, 16, 32)]
@@ -206,8 +206,8 @@ def test_ncnn_threads_and_precision_follow_the_sidecar(model_dir):
 
 
 def test_device_runtime_is_torch_free():
-    code = ("import sys, applepheno.device.detect, applepheno.device.letterbox, applepheno.device.nms; "
-            "sys.exit('torch' in sys.modules)")
+    code = ("import sys, applepheno.device.detect.detector, applepheno.device.detect.letterbox, "
+            "applepheno.device.detect.nms; sys.exit('torch' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
@@ -260,7 +260,7 @@ def test_missing_or_malformed_model_gives_one_line_error(model_dir, tmp_path):
 
 
 def test_rescue_keeps_the_best_low_score_graft_and_tree_only_when_none_passes():
-    from applepheno.device.detect import Detection, rescue_single_objects
+    from applepheno.device.detect.detector import Detection, rescue_single_objects
 
     def d(name, score):
         return Detection({"fruit": 0, "graft": 1, "trunk": 2, "whole_tree": 3}[name], name, score, (0, 0, 1, 1))
@@ -275,7 +275,7 @@ def test_rescue_keeps_the_best_low_score_graft_and_tree_only_when_none_passes():
 
 
 def test_merge_nms_averages_the_overlapping_boxes_of_one_class_only():
-    from applepheno.device.nms import batched_nms, merge_boxes
+    from applepheno.device.detect.nms import batched_nms, merge_boxes
 
     boxes = np.array([[10, 10, 50, 50], [12, 10, 52, 50], [8, 10, 48, 50], [11, 10, 51, 50], [200, 0, 240, 40]],
                      dtype=np.float64)

@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from applepheno.device.exif import digital_zoom_warnings, read_exif, write_exif_jpeg
-from applepheno.device.images import apply_orientation, check_complete, read_image, stored_from_upright
+from applepheno.device.capture.exif import digital_zoom_warnings, read_exif, write_exif_jpeg
+from applepheno.device.capture.images import apply_orientation, check_complete, read_image, stored_from_upright
 from applepheno.errors import UserError
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"

@@ -17,7 +17,7 @@ import torch.nn as nn
 from onnx import TensorProto, helper
 
 from applepheno.cli import main as cli_main
-from applepheno.device.detect import preprocess, read_spec
+from applepheno.device.detect.detector import preprocess, read_spec
 from applepheno.errors import UserError
 from applepheno.export.build import export_ncnn
 from applepheno.export.ncnn_emitter import FLAG_FP16, onnx_to_ncnn

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from applepheno.device.matching import (
+from applepheno.device.stereo.matching import (
     CLASS_OPTIONS,
     REASONS,
     MatchOptions,

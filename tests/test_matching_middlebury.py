@@ -25,8 +25,8 @@ import cv2
 import numpy as np
 import pytest
 
-from applepheno.device.matching import match_box
-from applepheno.device.stereo_data import load_middlebury
+from applepheno.device.stereo.matching import match_box
+from applepheno.device.stereo.middlebury import load_middlebury
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "stereo" / "middlebury"
 SCENES = ("Adirondack", "Motorcycle", "Piano", "Teddy")

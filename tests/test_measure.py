@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from applepheno.device.geometry import Intrinsics, project_px
-from applepheno.device.measure import MeasureOptions, ObjectDepth, measure_tree
+from applepheno.device.measure.phenotypes import MeasureOptions, ObjectDepth, measure_tree
 
 CAM = Intrinsics(focal_px=3000.0, cx_px=1499.5, cy_px=1999.5, width_px=3000, height_px=4000)
 
@@ -187,7 +187,7 @@ def test_trunk_as_wide_as_its_graft_falls_back_to_the_ratio():
 
 
 def test_graft_width_narrower_of_box_and_edges():
-    from applepheno.device.measure import StemEdges, measure_graft
+    from applepheno.device.measure.phenotypes import StemEdges, measure_graft
 
     cam = Intrinsics(3000.0, 1499.5, 1999.5, 3000, 4000)
     graft = obj(0, "graft", (1450, 3000, 1550, 3150), 3000.0)  # 100 px wide box

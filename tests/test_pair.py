@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from applepheno.device import camera2
-from applepheno.device.exif import write_exif_jpeg
+from applepheno.device.capture import camera2
+from applepheno.device.capture.exif import write_exif_jpeg
+from applepheno.device.capture.images import stored_from_upright
+from applepheno.device.capture.pair import find_pairs, load_images, read_pair
+from applepheno.device.capture.profiles import load_profile
 from applepheno.device.geometry import Intrinsics
-from applepheno.device.images import stored_from_upright
-from applepheno.device.pair import find_pairs, load_images, read_pair
-from applepheno.device.profiles import load_profile
 from applepheno.errors import UserError
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared"

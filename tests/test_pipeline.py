@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from applepheno.cli import main
-from applepheno.device.detect import load_detector
-from applepheno.device.oracle import OracleDetector
+from applepheno.device.capture.profiles import load_profile
+from applepheno.device.detect.detector import load_detector
+from applepheno.device.detect.oracle import OracleDetector
 from applepheno.device.pipeline import run_pair
-from applepheno.device.profiles import load_profile
 from applepheno.sim.pairs import make_pair
 from applepheno.sim.scene import Knobs
 
@@ -54,7 +54,7 @@ def test_stereo_top_trims_a_loose_whole_tree_box(full_res_pair):
     tall; the stereo top brings it back to the tree's own first row."""
     from dataclasses import replace
 
-    from applepheno.device.measure import MeasureOptions
+    from applepheno.device.measure.phenotypes import MeasureOptions
     from applepheno.device.pipeline import PipelineOptions
 
     oracle = OracleDetector(full_res_pair / "truth.json")

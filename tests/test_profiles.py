@@ -7,7 +7,7 @@ import math
 import pytest
 import yaml
 
-from applepheno.device.profiles import (
+from applepheno.device.capture.profiles import (
     CameraSpec,
     list_profiles,
     load_profile,

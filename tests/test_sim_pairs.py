@@ -13,10 +13,10 @@ import pytest
 import yaml
 from PIL import Image, ImageOps
 
-from applepheno.device import camera2
-from applepheno.device.pair import read_pair
-from applepheno.device.profiles import load_profile, profile_for_exif
-from applepheno.device.virtual_focal import warp_ultrawide
+from applepheno.device.capture import camera2
+from applepheno.device.capture.pair import read_pair
+from applepheno.device.capture.profiles import load_profile, profile_for_exif
+from applepheno.device.stereo.virtual_focal import warp_ultrawide
 from applepheno.sim.pairs import make_pair, pair_scene, render_pair
 from applepheno.sim.scene import Knobs
 from applepheno.sim.truth import MIN_FRUIT_VISIBLE

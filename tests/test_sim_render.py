@@ -10,9 +10,9 @@ import cv2
 import numpy as np
 import pytest
 
+from applepheno.device.capture.profiles import list_profiles, load_profile
 from applepheno.device.geometry import Intrinsics
-from applepheno.device.profiles import list_profiles, load_profile
-from applepheno.device.virtual_focal import virtual_focal_fast, working_focal_px
+from applepheno.device.stereo.virtual_focal import virtual_focal_fast, working_focal_px
 from applepheno.sim.cameras import make_cameras
 from applepheno.sim.pairs import pair_scene, render_pair
 from applepheno.sim.render import render

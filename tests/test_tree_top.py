@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from applepheno.device.tree_top import TopOptions, find_tree_top
+from applepheno.device.measure.tree_top import TopOptions, find_tree_top
 
 H, W = 640, 400
 TREE_TOP = 260  # first row of the tree's canopy

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from applepheno.device.trunk_stack import TrunkStackSettings, retile_trunks, stacks
+from applepheno.device.detect.trunk_stack import TrunkStackSettings, retile_trunks, stacks
 from applepheno.train.metrics import box_iou_np, compute_metrics
 
 TRUNK = 2

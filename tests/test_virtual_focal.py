@@ -13,10 +13,10 @@ import cv2
 import numpy as np
 import pytest
 
-from applepheno.device.camera2 import rotation_from_euler_deg
+from applepheno.device.capture.camera2 import rotation_from_euler_deg
+from applepheno.device.capture.profiles import CameraSpec, load_profile
 from applepheno.device.geometry import Intrinsics, depth_from_disparity_mm, project_px
-from applepheno.device.profiles import CameraSpec, load_profile
-from applepheno.device.virtual_focal import (
+from applepheno.device.stereo.virtual_focal import (
     _ultrawide_to_virtual_affine,
     choose_jpeg_reduction,
     virtual_focal_fast,

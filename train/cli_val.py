@@ -23,7 +23,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from applepheno.device.trunk_stack import TrunkStackSettings
+    from applepheno.device.detect.trunk_stack import TrunkStackSettings
     from applepheno.train.train import select_device
     from applepheno.train.val import NmsSettings, format_metrics, run_val
 

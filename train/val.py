@@ -13,7 +13,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from applepheno.device.trunk_stack import TrunkStackSettings, retile_trunks
+from applepheno.device.detect.trunk_stack import TrunkStackSettings, retile_trunks
 from applepheno.errors import UserError
 from applepheno.train.boxes import xywh_to_xyxy
 from applepheno.train.data import YoloDataset, batch_to_float, collate, input_shape, load_data_config
@@ -37,7 +37,7 @@ class NmsSettings:
 
 
 def apply_trunk_stack(det: np.ndarray, names: list[str], settings: TrunkStackSettings | None) -> np.ndarray:
-    """(n, 6) detections with the trunk stacks re-tiled (device/trunk_stack.py), if the model has a trunk."""
+    """(n, 6) detections with the trunk stacks re-tiled (device/detect/trunk_stack.py), if the model has a trunk."""
     if settings is None or "trunk" not in names or not len(det):
         return det
     graft = names.index("graft") if "graft" in names else None

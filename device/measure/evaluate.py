@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from applepheno.device import results as res
+from applepheno.device.measure import results as res
 from applepheno.errors import UserError
 
 PHENOTYPES = [

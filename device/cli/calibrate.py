@@ -10,8 +10,9 @@ from __future__ import annotations
 import argparse
 import math
 
-from applepheno.device import calibration as cal
-from applepheno.device.cli_pair import parse_baseline
+from applepheno.device.cli.pair import parse_baseline
+from applepheno.device.stereo import calibration as cal
+from applepheno.device.stereo import rotation as relrot
 from applepheno.errors import UserError
 
 
@@ -31,7 +32,7 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="distance of the far scene, if known (default: infinity)")
     parser.add_argument("--no-offset", action="store_true",
                         help="do not estimate a constant disparity offset (assume none)")
-    parser.add_argument("--max-side", type=int, default=cal.EstimateOptions.max_side_px, metavar="PX",
+    parser.add_argument("--max-side", type=int, default=relrot.EstimateOptions.max_side_px, metavar="PX",
                         help="long side of the images features are matched at (default %(default)s)")
     parser.add_argument("--detector", choices=("sift", "akaze", "orb"), default="sift")
     parser.set_defaults(func=run)
@@ -40,7 +41,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.far_distance_m <= 0:
         raise UserError(f"--far-distance-m {args.far_distance_m:g}: must be positive")
-    opts = cal.EstimateOptions(max_side_px=args.max_side, detector=args.detector)
+    opts = relrot.EstimateOptions(max_side_px=args.max_side, detector=args.detector)
     caps, phones = [], set()
     for path in args.captures:
         cap, phone = cal.capture_from_pair(path, args.phone, args.baseline_mm, args.far, opts)
@@ -59,8 +60,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"{note['name']}: {kind}, {note['n_inliers']} inliers of {note['n_matches']} matches")
         else:
             print(f"{note['name']}: not used ({note['reason']})")
-    ang = ", ".join(f"{a} ({cal.AXIS_NAMES[a]}) {v:+.4f} +- {s:.4f}" for a, v, s in
-                    zip(cal.AXES, calib.angles_deg, calib.sigma_deg))
+    ang = ", ".join(f"{a} ({relrot.AXIS_NAMES[a]}) {v:+.4f} +- {s:.4f}" for a, v, s in
+                    zip(relrot.AXES, calib.angles_deg, calib.sigma_deg))
     print(f"rotation main<-ultra-wide: {ang} deg (weak axis: {calib.weak_axis})")
     if calib.offset_estimated:
         print(f"disparity offset: {calib.disparity_offset_px:+.3f} +- {calib.disparity_offset_sigma_px:.3f} px "

@@ -50,7 +50,7 @@ class MeasureOptions:
     # trunk / graft outside this is a misread trunk (the paper: graft ~ 2.18 x trunk, i.e. 1.75-2.7 allowed)
     trunk_graft_ratio_range: tuple[float, float] = (0.37, 0.57)
     fruit_depth: str = "canopy"  # or "own" (the paper: each fruit its own match, else the nearest object's)
-    tree_top: str = "stereo"  # or "box": the whole-tree box's top as detected (device/tree_top.py)
+    tree_top: str = "stereo"  # or "box": the whole-tree box's top as detected (device/measure/tree_top.py)
     canopy_halfdepth_mm: float = 800.0  # fruit this far in front of / behind the stem are mismatches
     fruit_neighbours: int = 4
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from applepheno.device.profiles import CameraSpec, PhoneProfile, list_profiles, load_profile
+from applepheno.device.capture.profiles import CameraSpec, PhoneProfile, list_profiles, load_profile
 
 
 def register(parser: argparse.ArgumentParser) -> None:

@@ -19,8 +19,8 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from applepheno.device.evaluate import evaluate, format_table3, report_json, scatter_plots
-    from applepheno.device.results import write_atomic
+    from applepheno.device.measure.evaluate import evaluate, format_table3, report_json, scatter_plots
+    from applepheno.device.measure.results import write_atomic
 
     report = evaluate(args.results, args.truth, args.iou, args.min_visible)
     print(format_table3(report))

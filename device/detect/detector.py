@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from applepheno.device.letterbox import Letterbox, letterbox
-from applepheno.device.nms import batched_nms, merge_boxes
-from applepheno.device.trunk_stack import TrunkStackSettings, retile_trunks
+from applepheno.device.detect.letterbox import Letterbox, letterbox
+from applepheno.device.detect.nms import batched_nms, merge_boxes
+from applepheno.device.detect.trunk_stack import TrunkStackSettings, retile_trunks
 from applepheno.errors import UserError
 
 SIDECAR_FORMAT = "applepheno-detector/1"
@@ -162,7 +162,7 @@ def postprocess(heads: list[np.ndarray], spec: ModelSpec, lb: Letterbox, conf_th
                 iou_thres: float, max_det: int = 300, max_nms: int = 3000, merge: bool = False,
                 trunk_stack: TrunkStackSettings | None = None) -> list[Detection]:
     """Decode, keep score = obj * best class > conf_thres (one value, or one per class), class-wise NMS,
-    optionally re-tile the trunk stacks (device/trunk_stack.py), map to original px."""
+    optionally re-tile the trunk stacks (device/detect/trunk_stack.py), map to original px."""
     thres = np.broadcast_to(np.asarray(conf_thres, dtype=np.float32), (spec.nc,))
     pred = decode(heads, spec)
     pred = pred[pred[:, 4] > thres.min()]

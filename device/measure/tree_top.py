@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from applepheno.device.matching import match_box
+from applepheno.device.stereo.matching import match_box
 
 
 @dataclass(frozen=True)

@@ -102,7 +102,7 @@ def read_image(path: str | Path, reduce: int = 1, orientation: int | None | str 
     if check:
         check_complete(path)
     if orientation == "exif":
-        from applepheno.device.exif import read_exif
+        from applepheno.device.capture.exif import read_exif
 
         orientation = read_exif(path).orientation
     jpeg = is_jpeg(path)

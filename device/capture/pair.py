@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from applepheno.device import camera2
-from applepheno.device.exif import FULL_FRAME_DIAGONAL_MM, ExifInfo, digital_zoom_warnings, read_exif
+from applepheno.device.capture import camera2
+from applepheno.device.capture.exif import FULL_FRAME_DIAGONAL_MM, ExifInfo, digital_zoom_warnings, read_exif
+from applepheno.device.capture.images import check_complete, read_image
+from applepheno.device.capture.profiles import CameraSpec, PhoneProfile, load_profile, profile_for_exif
 from applepheno.device.geometry import Intrinsics
-from applepheno.device.images import check_complete, read_image
-from applepheno.device.profiles import CameraSpec, PhoneProfile, load_profile, profile_for_exif
 from applepheno.errors import UserError
 
 PHOTO_SUFFIXES = (".jpg", ".jpeg", ".png")

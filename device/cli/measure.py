@@ -53,7 +53,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def _pairs(paths: list[str]) -> list[Path | tuple[str, str]]:
-    from applepheno.device.pair import find_pairs
+    from applepheno.device.capture.pair import find_pairs
 
     if len(paths) == 2 and all(Path(p).is_file() for p in paths):
         return [(paths[0], paths[1])]
@@ -78,9 +78,9 @@ def _name(item: Path | tuple[str, str]) -> str:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from applepheno.device import results as res
-    from applepheno.device.detect import load_detector
-    from applepheno.device.measure import MeasureOptions
+    from applepheno.device.detect.detector import load_detector
+    from applepheno.device.measure import results as res
+    from applepheno.device.measure.phenotypes import MeasureOptions
     from applepheno.device.pipeline import PipelineOptions, run_pair
 
     if args.out.suffix.lower() != ".csv":
@@ -88,11 +88,11 @@ def run(args: argparse.Namespace) -> int:
     pairs = _pairs(args.paths)
     calibration = None
     if args.calib:
-        from applepheno.device.calibration import load_calibration
+        from applepheno.device.stereo.calibration import load_calibration
 
         calibration = load_calibration(args.calib)
     if args.int8:
-        from applepheno.device.detect_int8 import load_int8_detector
+        from applepheno.device.detect.int8 import load_int8_detector
 
         detector = load_int8_detector(args.int8, threads=args.threads, conf_thres=args.conf)
     else:
@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     if args.nms is not None:
         detector.merge_nms = args.nms == "merge"
     if args.trunk_stack == "retile":
-        from applepheno.device.trunk_stack import TrunkStackSettings
+        from applepheno.device.detect.trunk_stack import TrunkStackSettings
 
         # One box per section: the alternative lattices only help validation's ranking.
         detector.trunk_stack = TrunkStackSettings(alternate=0.0)
@@ -130,8 +130,8 @@ def run(args: argparse.Namespace) -> int:
         for flag in d["flags"]:
             print(f"applepheno measure: {name}: {flag}", file=sys.stderr)
         if args.overlay:
-            from applepheno.device.overlay import draw_overlay, write_overlay
-            from applepheno.device.pair import load_images
+            from applepheno.device.capture.pair import load_images
+            from applepheno.device.measure.overlay import draw_overlay, write_overlay
 
             main_img, _, main_dec, _ = load_images(result.pair, main_reduce=4, uw_reduce=8)
             scale = main_dec.focal_px / result.pair.main.intrinsics.focal_px

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from applepheno.device.pair import PairCamera, RecordedPair, read_pair
+from applepheno.device.capture.pair import PairCamera, RecordedPair, read_pair
 from applepheno.errors import UserError
 
 

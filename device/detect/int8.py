@@ -11,7 +11,7 @@ from pathlib import Path
 
 import yaml
 
-from applepheno.device.detect import Detector, find_sidecar, load_detector
+from applepheno.device.detect.detector import Detector, find_sidecar, load_detector
 from applepheno.errors import UserError
 
 

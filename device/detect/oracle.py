@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from applepheno.device.detect import Detection
+from applepheno.device.detect.detector import Detection
 
 NAMES = ["fruit", "graft", "trunk", "whole_tree"]
 

@@ -32,7 +32,7 @@ def draw_overlay(main_bgr: np.ndarray, result: dict, main_scale: float, max_side
             label = f"{f['horizontal']['value_mm']:.0f}x{f['vertical']['value_mm']:.0f}mm"
         cv2.putText(img, label, (x1, max(12, y1 - 3)), cv2.FONT_HERSHEY_SIMPLEX, font, colour, 1, cv2.LINE_AA)
     top = ph["tree_height"].get("top") or {}
-    if "trimmed_px" in top:  # the height's top, where the stereo scan found the tree (device/tree_top.py)
+    if "trimmed_px" in top:  # the height's top, where the stereo scan found the tree (device/measure/tree_top.py)
         boxes = [d["box_main_px"] for d in result["detections"] if d["class"] == "whole_tree"]
         box = min(boxes, key=lambda b: abs(b[1] - top["box_top_px"]), default=None)
         if box is not None:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from applepheno.device.nms import box_iou_one
+from applepheno.device.detect.nms import box_iou_one
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,1 @@
+"""The device's subcommands: profile, pair, measure, evaluate, calibrate (each exposes `register`)."""

@@ -1,0 +1,1 @@
+"""Measure: depths and boxes to the five phenotypes, edge refinement, tree top, posture, results, evaluation."""
