@@ -21,6 +21,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from applepheno.device.detect.cpu import cpu_flags, cpu_model
 from applepheno.errors import UserError
 
 RESULT_MARK = "@@applepheno-bench-result@@"
@@ -172,28 +173,6 @@ def _child(target: str, kwargs_json: str) -> int:
 
 
 # ---------------------------------------------------------------------------------------------- machine
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def cpu_flags(wanted: Sequence[str] = ("avx2", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile", "amx_int8",
-                                        "amx_bf16")) -> list[str]:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("flags"):
-                have = set(line.split(":", 1)[1].split())
-                return [f for f in wanted if f in have]
-    except OSError:
-        pass
-    return []
-
-
 def machine_info() -> dict:
     """What every figure is tagged with: the CPU, how many cores this process may use, the load, versions."""
     try:

@@ -4,6 +4,11 @@ QDQ format, uint8 activations (asymmetric, min/max calibration) and int8 weights
 channel). Calibration images go through the detector's own letterbox and scaling (device.detect.preprocess),
 so the ranges are those the network sees on the phone. The result is an ONNX file plus a sidecar that
 `load_detector(<stem>.int8.yaml, backend="onnxruntime")` runs like the fp32 model.
+
+The weights' range is chosen for the CPU that quantises (device/detect/cpu.py): full 8-bit where the CPU has an
+int32-accumulating int8 dot (VNNI, AMX), 7-bit ("reduce_range") elsewhere, where onnxruntime's AVX2 kernel would
+saturate. The choice, the CPU and its flags go into the sidecar, and the device refuses a full-range model on a
+CPU without VNNI.
 """
 
 from __future__ import annotations
@@ -64,8 +69,11 @@ class LetterboxCalibrationReader:
 
 
 def quantize_detector(sidecar_yaml: str | Path, calib_images: list[str | Path], out_dir: str | Path,
-                      nodes_to_exclude: list[str] | None = None) -> Path:
-    """Write <stem>.int8.onnx and <stem>.int8.yaml into out_dir; returns the new sidecar path."""
+                      nodes_to_exclude: list[str] | None = None, reduce_range: bool | None = None) -> Path:
+    """Write <stem>.int8.onnx and <stem>.int8.yaml into out_dir; returns the new sidecar path.
+
+    reduce_range: 7-bit weights; None chooses for this CPU (7-bit unless it has VNNI or AMX).
+    """
     from onnxruntime.quantization import (
         CalibrationDataReader,
         CalibrationMethod,
@@ -74,8 +82,13 @@ def quantize_detector(sidecar_yaml: str | Path, calib_images: list[str | Path], 
         quantize_static,
     )
 
+    from applepheno.device.detect.cpu import cpu_flags, cpu_model, int8_reduce_range
     from applepheno.device.detect.detector import find_sidecar, read_spec
 
+    flags = cpu_flags()
+    chosen = reduce_range is None
+    if reduce_range is None:
+        reduce_range = int8_reduce_range(flags)
     sidecar = find_sidecar(sidecar_yaml)
     spec = read_spec(sidecar)
     fp32 = spec.file("onnx")
@@ -103,13 +116,18 @@ def quantize_detector(sidecar_yaml: str | Path, calib_images: list[str | Path], 
         quantize_static(str(src), str(out_onnx), reader, quant_format=QuantFormat.QDQ, per_channel=True,
                         activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
                         calibrate_method=CalibrationMethod.MinMax, nodes_to_exclude=nodes_to_exclude or [],
+                        reduce_range=bool(reduce_range),
                         extra_options={"ActivationSymmetric": False, "WeightSymmetric": True})
     if reader.used == 0:
         raise UserError(f"{images[0].parent}: none of the {len(images)} calibration images could be decoded")
     meta = yaml.safe_load(sidecar.read_text())
     meta["files"] = {"onnx": out_onnx.name}
     meta["precision"] = "int8"
-    meta["quantization"] = {**QUANT_SETTINGS, "calibration_images": reader.used, "fp32_onnx": str(fp32)}
+    meta["quantization"] = {**QUANT_SETTINGS, "calibration_images": reader.used, "fp32_onnx": str(fp32),
+                            "reduce_range": bool(reduce_range),
+                            "weights_bits": 7 if reduce_range else 8,
+                            "range_chosen": "for this CPU" if chosen else "by the caller",
+                            "cpu": cpu_model(), "cpu_flags": flags}
     out_side = out_dir / f"{stem}.int8.yaml"
     out_side.write_text(yaml.safe_dump(meta, sort_keys=False, default_flow_style=None, width=120))
     return out_side

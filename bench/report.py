@@ -186,6 +186,10 @@ def markdown(results: dict) -> str:
                      f"{q.get('calibration')} calibration on {i8.get('calibration_images')} images "
                      f"({i8.get('calibration_source')}) through the detector's letterbox. "
                      f"Sidecar: {i8.get('sidecar')}.")
+        if "reduce_range" in q:
+            lines.append(f"Weights {q.get('weights_bits')}-bit (reduce_range {q['reduce_range']}, chosen "
+                         f"{q.get('range_chosen')}); quantised on {q.get('cpu')}, flags "
+                         f"{', '.join(q.get('cpu_flags') or []) or 'none of avx2/avx512/vnni/amx'}.")
         acc = i8.get("accuracy")
         lines.append("")
         if not acc or acc.get("not_run"):
@@ -197,7 +201,8 @@ def markdown(results: dict) -> str:
                              ["int8 onnxruntime", _f(acc["int8"]["map50"], 4), _f(acc["int8"]["map50_95"], 4),
                               acc["int8"]["images"], acc["data"]]])
             lines.append("")
-            lines.append(f"drop {acc['drop_points']:.2f} points; offered by the device runtime: "
+            lines.append(f"drop {acc['drop_points']:.2f} points on {q.get('cpu', '?')} "
+                         f"({', '.join(q.get('cpu_flags') or []) or '-'}); offered by the device runtime: "
                          f"**{'yes' if acc['offered'] else 'no'}**"
                          + (" (random weights: the comparison says nothing about a trained model)"
                             if acc.get("random_weights") else ""))

@@ -139,9 +139,28 @@ def _images(folder, n, seed):
     return paths
 
 
-def test_int8_quantizer_tracks_fp32_on_a_tiny_net(tmp_path):
-    from applepheno.bench.quantize import quantize_detector, record_accuracy
+def _int8_tracks_fp32(side, q_side):
     from applepheno.device.detect.detector import load_detector, preprocess
+
+    fp32 = load_detector(side, backend="onnxruntime", threads=1)
+    int8 = load_detector(q_side, backend="onnxruntime", threads=1)
+    for path in _images(q_side.parent / "test", 3, 2):
+        chw, _ = preprocess(cv2.imread(str(path)), fp32.spec)
+        a, b = fp32.run(chw)[0].ravel(), int8.run(chw)[0].ravel()
+        assert np.corrcoef(a, b)[0, 1] > 0.98
+        assert not np.array_equal(a, b)  # it really is a different (quantized) model
+
+
+def test_int8_quantizer_tracks_fp32_on_a_tiny_net(tmp_path):
+    """The 0.98 bound holds on every x86-64 CPU by construction, not by luck of the CPU the test runs on.
+
+    The quantizer picks the weight range for the CPU it runs on. With VNNI or AMX, u8 x s8 products are summed
+    in int32, so full 8-bit weights never overflow. Without them (AVX2), onnxruntime sums pairs of products in a
+    saturating int16 (VPMADDUBSW), so it quantises to 7 bits: 2 x 255 x 64 = 32640 fits, and nothing clips.
+    Full-range weights on AVX2 gave a correlation of 0.92 on this net: that is what this test guards.
+    """
+    from applepheno.bench.quantize import quantize_detector, record_accuracy
+    from applepheno.device.detect.cpu import cpu_flags, int8_reduce_range
     from applepheno.device.detect.int8 import int8_verdict, load_int8_detector
     from applepheno.errors import UserError
 
@@ -149,16 +168,13 @@ def test_int8_quantizer_tracks_fp32_on_a_tiny_net(tmp_path):
     q_side = quantize_detector(side, _images(tmp_path / "calib", 12, 1), tmp_path / "int8")
     meta = yaml.safe_load(q_side.read_text())
     assert meta["precision"] == "int8" and meta["files"]["onnx"] == "tiny.int8.onnx"
+    q = meta["quantization"]
+    assert q["reduce_range"] is int8_reduce_range(cpu_flags()) and q["cpu_flags"] == cpu_flags()
+    assert q["weights_bits"] == (7 if q["reduce_range"] else 8)
     q_model = onnx.load(str(q_side.parent / "tiny.int8.onnx"))
     ops = {n.op_type for n in q_model.graph.node}
     assert {"QuantizeLinear", "DequantizeLinear"} <= ops  # QDQ format
-    fp32 = load_detector(side, backend="onnxruntime", threads=1)
-    int8 = load_detector(q_side, backend="onnxruntime", threads=1)
-    for path in _images(tmp_path / "test", 3, 2):
-        chw, _ = preprocess(cv2.imread(str(path)), fp32.spec)
-        a, b = fp32.run(chw)[0].ravel(), int8.run(chw)[0].ravel()
-        assert np.corrcoef(a, b)[0, 1] > 0.98
-        assert not np.array_equal(a, b)  # it really is a different (quantized) model
+    _int8_tracks_fp32(side, q_side)
     with pytest.raises(UserError, match="no accuracy check"):
         load_int8_detector(q_side)
     assert record_accuracy(q_side, 0.80, 0.795, "val") is True
@@ -170,6 +186,51 @@ def test_int8_quantizer_tracks_fp32_on_a_tiny_net(tmp_path):
         load_int8_detector(q_side)
     assert record_accuracy(q_side, 0.0, 0.0, "val", random_weights=True) is False
     assert int8_verdict(side)[0] is False  # the fp32 sidecar is no int8 model
+
+
+def test_int8_seven_bit_weights_track_fp32_on_any_cpu(tmp_path):
+    """7-bit weights are the range that cannot saturate on any x86-64 kernel, so they must hold everywhere."""
+    from applepheno.bench.quantize import quantize_detector
+
+    side = _tiny_detector(tmp_path)
+    q_side = quantize_detector(side, _images(tmp_path / "calib", 12, 1), tmp_path / "int8", reduce_range=True)
+    meta = yaml.safe_load(q_side.read_text())["quantization"]
+    assert meta["reduce_range"] is True and meta["range_chosen"] == "by the caller"
+    _int8_tracks_fp32(side, q_side)
+
+
+CPUINFO_AVX2 = "processor\t: 0\nmodel name\t: AMD EPYC 7B13\nflags\t\t: fpu sse2 avx fma avx2 bmi2\n\n"
+CPUINFO_AMX = ("processor\t: 0\nmodel name\t: Intel(R) Xeon(R) Platinum 8481C\nflags\t\t: avx2 avx512f "
+               "avx512_vnni avx512_bf16 amx_bf16 amx_tile amx_int8\n")
+
+
+def test_cpu_flags_decide_the_int8_weight_range():
+    from applepheno.device.detect.cpu import cpu_flags, cpu_model, int8_reduce_range
+
+    avx2, amx = cpu_flags(cpuinfo_text=CPUINFO_AVX2), cpu_flags(cpuinfo_text=CPUINFO_AMX)
+    assert cpu_model(CPUINFO_AVX2) == "AMD EPYC 7B13" and avx2 == ["avx2"]
+    assert amx == ["avx2", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile", "amx_int8", "amx_bf16"]
+    assert int8_reduce_range(avx2) is True and int8_reduce_range(amx) is False
+    assert int8_reduce_range(["avx2", "avx_vnni"]) is False  # client CPUs' AVX-VNNI sums in int32 too
+    assert int8_reduce_range([]) is True  # unknown CPU: the range that is safe everywhere
+
+
+def test_full_range_int8_is_refused_on_a_cpu_without_vnni(tmp_path):
+    from applepheno.bench.quantize import record_accuracy
+    from applepheno.device.detect.int8 import int8_verdict
+
+    q_side = tmp_path / "m.int8.yaml"
+    (tmp_path / "m.int8.onnx").write_bytes(b"")
+    meta = {"format": "applepheno-detector/1", "precision": "int8", "files": {"onnx": "m.int8.onnx"},
+            "quantization": {"reduce_range": False, "cpu": "Xeon", "cpu_flags": ["avx2", "avx512_vnni"]}}
+    q_side.write_text(yaml.safe_dump(meta))
+    record_accuracy(q_side, 0.80, 0.799, "val")
+    assert int8_verdict(q_side, flags=["avx2", "avx512_vnni"])[0] is True
+    ok, why = int8_verdict(q_side, flags=["avx2"])
+    assert ok is False and "saturate" in why and "m.int8.yaml" in why
+    meta["quantization"]["reduce_range"] = True
+    q_side.write_text(yaml.safe_dump({**meta, "accuracy": yaml.safe_load(q_side.read_text())["accuracy"]}))
+    assert int8_verdict(q_side, flags=["avx2"])[0] is True
 
 
 # ---------------------------------------------------------------------------------------------- mAP inputs

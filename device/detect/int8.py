@@ -7,20 +7,29 @@ reads that verdict, so the runtime never silently swaps in a less accurate detec
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import yaml
 
+from applepheno.device.detect.cpu import INT8_DOT_FLAGS, cpu_flags, has_int8_dot
 from applepheno.device.detect.detector import Detector, find_sidecar, load_detector
 from applepheno.errors import UserError
 
 
-def int8_verdict(model_path: str | Path) -> tuple[bool, str]:
-    """(offered, why) for an int8 sidecar written by bench/quantize.py."""
+def int8_verdict(model_path: str | Path, flags: Sequence[str] | None = None) -> tuple[bool, str]:
+    """(offered, why) for an int8 sidecar written by bench/quantize.py, on this CPU (or one with `flags`)."""
     sidecar = find_sidecar(model_path)
     meta = yaml.safe_load(sidecar.read_text()) or {}
     if meta.get("precision") != "int8":
         return False, f"{sidecar}: not an int8 model (no 'precision: int8')"
+    flags = cpu_flags() if flags is None else list(flags)
+    quant = meta.get("quantization") or {}
+    # A sidecar without the field predates the choice: its weights are full range.
+    if not quant.get("reduce_range", False) and not has_int8_dot(flags):
+        return False, (f"{sidecar}: quantised with full-range int8 weights (on {quant.get('cpu', 'a CPU')} with "
+                       f"VNNI/AMX); this CPU has none of {', '.join(INT8_DOT_FLAGS)}, so onnxruntime's u8s8 kernel "
+                       "can saturate here: quantise again on this machine (`applepheno bench --only int8`)")
     acc = meta.get("accuracy")
     if not acc:
         return False, f"{sidecar}: no accuracy check recorded (run `applepheno bench --only int8`)"
