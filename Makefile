@@ -3,22 +3,39 @@ PY      ?= python3
 VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
+# Exact versions the suite passed with (make lock refreshes them); pyproject.toml keeps the loose ranges.
+LOCK    := requirements.lock
+EXTRAS  := device,sim,train,export,cluster,dev
 DATA    ?= data/sim300
 EPOCHS  ?= 60
 IMGSZ   ?= 640
 WEIGHTS ?= models/yolov5s-apple.pt
 NCNN_OUT ?= models
 
-.PHONY: setup test lint demo train export-ncnn bench clean
+.PHONY: setup lock test lint demo train export-ncnn bench clean
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
 	$(PY) -m venv $(VENV)
-	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e '.[device,sim,train,export,dev]'
+	$(BIN)/pip install -q -c $(LOCK) --upgrade pip
+	$(BIN)/pip install -q -c $(LOCK) torch==2.13.0
+	$(BIN)/pip install -q -c $(LOCK) -e '.[$(EXTRAS)]'
 	touch $(STAMP)
+
+# Resolve today's newest versions within pyproject.toml's ranges in a scratch venv, write them to the lock,
+# then rebuild .venv from it and run the suite: a lock is only committed once the tests pass with it.
+lock:
+	rm -rf .venv-lock
+	$(PY) -m venv .venv-lock
+	.venv-lock/bin/pip install -q --upgrade pip
+	.venv-lock/bin/pip install -q torch==2.13.0
+	.venv-lock/bin/pip install -q -e '.[$(EXTRAS)]'
+	{ echo "# make lock, $$(date -u +%F): exact versions for make setup (pip -c); loose ranges: pyproject.toml"; \
+	  .venv-lock/bin/pip freeze --all --exclude-editable | sed 's/^torch==.*/torch==2.13.0/'; } > $(LOCK).tmp
+	mv $(LOCK).tmp $(LOCK)
+	rm -rf .venv-lock
+	$(MAKE) test
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile tests
