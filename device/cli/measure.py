@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import sys
+import os
 from pathlib import Path
 
 from applepheno.errors import UserError
 
-DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "models" / "yolov5s-apple.yaml"
+DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "models" / "yolov5s-apple.yaml"
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -24,7 +24,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--backend", choices=["ncnn", "onnxruntime", "opencv"], default="ncnn")
     parser.add_argument("--int8", type=Path, metavar="SIDECAR",
                         help="int8 detector written by `applepheno bench` (used only if its mAP check passed)")
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--threads", type=int, help="detector threads per worker (default: the cores shared "
+                        "out among --workers, at least 1; 2 in one process)")
     parser.add_argument("--conf", type=float, default=0.25, help="detection confidence threshold")
     parser.add_argument("--nms", choices=["merge", "greedy"], default=None,
                         help="merge: each kept box is the score-weighted mean of the boxes it suppressed "
@@ -49,6 +50,15 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-capture", action="store_true", help="ignore capture.json (use the profile only)")
     parser.add_argument("--overlay", type=Path, help="write the main photo with boxes and sizes to this folder")
     parser.add_argument("--table", action="store_true", help="print the phenotypes table when done")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="local worker processes, one pair at a time each (default 1: this process)")
+    parser.add_argument("--dask", "--scheduler", dest="dask", metavar="ADDRESS",
+                        help="send the pairs to this Dask distributed scheduler (tcp://host:8786); the workers "
+                             "must see the pair paths, the driver writes every output file")
+    parser.add_argument("--force", action="store_true",
+                        help="measure every tree again, even those an earlier run measured with the same "
+                             "model, calibration and options")
+    parser.add_argument("--report", type=Path, metavar="DIR", help="write the HTML report to this folder")
     parser.set_defaults(func=run)
 
 
@@ -75,81 +85,52 @@ def _name(item: Path | tuple[str, str]) -> str:
     return Path(item[0]).stem if isinstance(item, tuple) else Path(item).name
 
 
-def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
+def _settings(args: argparse.Namespace):
+    from applepheno.device.batch import BatchSettings
 
-    from applepheno.device.detect.detector import load_detector
-    from applepheno.device.measure import results as res
-    from applepheno.device.measure.phenotypes import MeasureOptions
-    from applepheno.device.pipeline import PipelineOptions, run_pair
+    threads = args.threads
+    if threads is None:
+        threads = 2 if args.workers <= 1 and not args.dask else max(1, (os.cpu_count() or 2) // max(args.workers, 1))
+    return BatchSettings(
+        model=str(args.model), backend=args.backend, int8=str(args.int8) if args.int8 else None, threads=threads,
+        conf=args.conf, nms=args.nms, trunk_stack=args.trunk_stack, mode=args.mode, trunk_method=args.trunk_method,
+        tree_depth=args.tree_depth, tree_top=args.tree_top, graft_width=args.graft_width,
+        calib=str(args.calib) if args.calib else None, self_calibrate=args.self_calibrate,
+        use_capture=not args.no_capture, phone=args.phone, baseline_mm=args.baseline_mm,
+        overlay=args.overlay is not None)
+
+
+def run(args: argparse.Namespace) -> int:
+    from applepheno.device import batch
 
     if args.out.suffix.lower() != ".csv":
         raise UserError(f"{args.out}: --out must name a .csv file")
-    pairs = _pairs(args.paths)
-    calibration = None
-    if args.calib:
-        from applepheno.device.stereo.calibration import load_calibration
-
-        calibration = load_calibration(args.calib)
-    if args.int8:
-        from applepheno.device.detect.int8 import load_int8_detector
-
-        detector = load_int8_detector(args.int8, threads=args.threads, conf_thres=args.conf)
-    else:
-        detector = load_detector(args.model, backend=args.backend, threads=args.threads, conf_thres=args.conf)
-    if args.nms is not None:
-        detector.merge_nms = args.nms == "merge"
-    if args.trunk_stack == "retile":
-        from applepheno.device.detect.trunk_stack import TrunkStackSettings
-
-        # One box per section: the alternative lattices only help validation's ranking.
-        detector.trunk_stack = TrunkStackSettings(alternate=0.0)
-    opts = PipelineOptions(mode=args.mode, use_capture=not args.no_capture, calibration=calibration,
-                           self_calibrate=args.self_calibrate,
-                           measure=MeasureOptions(trunk_method=args.trunk_method, tree_depth=args.tree_depth,
-                                                  graft_width=args.graft_width, tree_top=args.tree_top))
-    rows, fruits, failed = [], [], 0
-    for item in tqdm(pairs, desc="measuring", unit="tree", disable=len(pairs) < 2 or not sys.stderr.isatty()):
-        name = _name(item)
-        try:
-            result = run_pair(item, detector, opts, phone=args.phone, baseline_mm=args.baseline_mm)
-        except UserError as exc:
-            failed += 1
-            print(f"applepheno measure: {name}: {exc}", file=sys.stderr)
-            rows.append(res.tree_row(name, None, str(exc)))
-            continue
-        except Exception as exc:  # noqa: BLE001 - a batch goes on past a bad item and reports it
-            failed += 1
-            print(f"applepheno measure: {name}: unexpected {type(exc).__name__}: {exc}", file=sys.stderr)
-            rows.append(res.tree_row(name, None, f"{type(exc).__name__}: {exc}"))
-            continue
-        d = result.as_dict()
-        res.write_tree_json(args.out, name, d)
-        rows.append(res.tree_row(name, d))
-        fruits.extend(res.fruit_rows(name, d))
-        for flag in d["flags"]:
-            print(f"applepheno measure: {name}: {flag}", file=sys.stderr)
-        if args.overlay:
-            from applepheno.device.capture.pair import load_images
-            from applepheno.device.measure.overlay import draw_overlay, write_overlay
-
-            main_img, _, main_dec, _ = load_images(result.pair, main_reduce=4, uw_reduce=8)
-            scale = main_dec.focal_px / result.pair.main.intrinsics.focal_px
-            write_overlay(args.overlay / f"{name}.jpg", draw_overlay(main_img, d, scale))
-    res.write_tables(args.out, rows, fruits)
-    ok = len(rows) - failed
+    if args.workers < 1:
+        raise UserError(f"--workers {args.workers}: give 1 or more")
+    items = batch.unique_names(_pairs(args.paths), _name)
+    settings = _settings(args)
+    # A missing model or calibration is one clear error before any tree, not one failure per tree;
+    # in one process the detector built here is the one that measures.
+    batch.worker_tools(settings)
+    summary = batch.run_batch(items, settings, args.out, workers=args.workers, dask=args.dask, force=args.force,
+                              overlay_dir=args.overlay)
     where = f" (overlays in {args.overlay})" if args.overlay else ""
-    print(f"{ok} of {len(rows)} trees measured -> {args.out}{where}")
+    print(f"{summary.line()} -> {args.out}{where}")
     if args.table:
-        print(format_table(rows))
-    return 1 if failed else 0
+        print(format_table(summary.rows))
+    if args.report:
+        from applepheno.device.report import build_report
+
+        page = build_report(args.out, args.report, overlay_dir=args.overlay)
+        print(f"report -> {page}")
+    return 0 if summary.ok else 1
 
 
 def format_table(rows: list[dict]) -> str:
     head = f"{'tree':<14}{'trunk mm':>10}{'ground mm':>11}{'height mm':>11}{'fruit':>7}{'fruit h/v mm':>16}  flags"
     lines = [head, "-" * len(head)]
     for r in rows:
-        if r["status"] != "ok":
+        if r["status"] == "failed":
             lines.append(f"{r['tree']:<14}  failed: {r['error']}")
             continue
         hv = f"{r['fruit_horizontal_mean_mm'] or '-'}/{r['fruit_vertical_mean_mm'] or '-'}"

@@ -18,17 +18,21 @@ TREE_COLUMNS = [
     "trunk_diameter_mm", "trunk_diameter_flag", "ground_diameter_mm", "ground_diameter_flag",
     "tree_height_mm", "tree_height_flag", "tree_depth_mm", "tree_depth_source", "inclination_deg",
     "n_fruit", "fruit_horizontal_mean_mm", "fruit_vertical_mean_mm", "n_fruit_measured",
-    "flags", "total_ms",
-]
+    "flags",
+]  # no timings: the CSV is the same file however a batch was run (each tree's JSON has timings_ms)
 FRUIT_COLUMNS = ["tree", "fruit", "x1", "y1", "x2", "y2", "horizontal_mm", "vertical_mm", "depth_mm", "flag"]
 
 
 def write_atomic(path: Path, text: str) -> None:
+    write_atomic_bytes(path, text.encode())
+
+
+def write_atomic_bytes(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", newline="") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -38,6 +42,16 @@ def write_atomic(path: Path, text: str) -> None:
 
 def _fmt(v: float | None, nd: int = 2) -> str:
     return "" if v is None else f"{v:.{nd}f}"
+
+
+def tree_status(result: dict) -> str:
+    """"ok" when at least one of the five phenotypes was measured, else "unmeasured" (not a measured tree)."""
+    ph = result["phenotypes"]
+    if any(ph[k]["value_mm"] is not None for k in ("trunk_diameter", "ground_diameter", "tree_height")):
+        return "ok"
+    if any(f[k]["value_mm"] is not None for f in ph["fruits"] for k in ("horizontal", "vertical")):
+        return "ok"
+    return "unmeasured"
 
 
 def tree_row(name: str, result: dict | None, error: str | None = None) -> dict:
@@ -52,7 +66,7 @@ def tree_row(name: str, result: dict | None, error: str | None = None) -> dict:
         return _fmt(sum(vals) / len(vals)) if vals else ""
 
     return {
-        "tree": name, "status": "ok", "error": "",
+        "tree": name, "status": tree_status(result), "error": "",
         "phone": result.get("phone") or "", "geometry_source": result["geometry_source"],
         "rectification": result["rectification"],
         "trunk_diameter_mm": _fmt(ph["trunk_diameter"]["value_mm"]),
@@ -65,7 +79,7 @@ def tree_row(name: str, result: dict | None, error: str | None = None) -> dict:
         "inclination_deg": _fmt(ph["inclination_deg"]),
         "n_fruit": len(fruits), "fruit_horizontal_mean_mm": mean("horizontal"),
         "fruit_vertical_mean_mm": mean("vertical"), "n_fruit_measured": len(measured),
-        "flags": "; ".join(result["flags"]), "total_ms": _fmt(result["timings_ms"].get("total"), 1),
+        "flags": "; ".join(result["flags"]),
     }
 
 
@@ -94,6 +108,11 @@ def fruits_csv_path(results_csv: Path) -> Path:
 
 def json_dir(results_csv: Path) -> Path:
     return results_csv.with_name(results_csv.stem + "_trees")
+
+
+def manifest_path(results_csv: Path) -> Path:
+    """What the batch was run with (the fingerprint of model, calibration and options) and where overlays went."""
+    return results_csv.with_name(results_csv.stem + "_manifest.json")
 
 
 def write_tree_json(results_csv: Path, name: str, result: dict) -> Path:
