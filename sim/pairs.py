@@ -21,8 +21,9 @@ from applepheno.device.capture import camera2
 from applepheno.device.capture.profiles import CameraSpec, PhoneProfile
 from applepheno.sim import sensor
 from applepheno.sim.cameras import ViewCamera, make_cameras, misalignment, scaled_spec
-from applepheno.sim.render import Frame, render
+from applepheno.sim.render import render
 from applepheno.sim.scene import Knobs, Scene, make_scene
+from applepheno.sim.shading import Frame
 from applepheno.sim.truth import scene_truth
 
 # EXIF tags (TIFF/EXIF 2.32 numbers).

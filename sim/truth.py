@@ -19,8 +19,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from applepheno.sim.cameras import ViewCamera
-from applepheno.sim.render import Frame, _leaf_polygons, _rim_points, _sphere_box, fruit_center_cam
+from applepheno.sim.foliage import _leaf_polygons
+from applepheno.sim.primitives import _rim_points, _sphere_box, fruit_center_cam
 from applepheno.sim.scene import Scene, Tree, Tube, perpendicular_basis
+from applepheno.sim.shading import Frame
 
 CLASS_NAMES = ["fruit", "graft", "trunk", "whole_tree"]
 MIN_FRUIT_VISIBLE = 0.4  # fruit hidden more than 60 % is not labelled
