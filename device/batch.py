@@ -323,6 +323,7 @@ def run_batch(items: list[tuple[str, Item]], settings: BatchSettings, out_csv: P
               on_outcome: Callable[[dict], None] | None = None) -> BatchSummary:
     """Measure `items` (sorted, uniquely named) into `out_csv` and its folders; see the module docstring."""
     t_start = time.perf_counter()
+    _drop_stale_temporaries(out_csv, overlay_dir)
     stamp = fingerprint(settings)
     fp = stamp["fingerprint"]
     order = [n for n, _ in items]
@@ -370,6 +371,18 @@ def run_batch(items: list[tuple[str, Item]], settings: BatchSettings, out_csv: P
     summary.seconds = time.perf_counter() - t_start
     summary.rows = [tables.rows[n] for n in order if n in tables.rows]
     return summary
+
+
+def _drop_stale_temporaries(out_csv: Path, overlay_dir: Path | None) -> None:
+    """A run killed mid-write leaves its temporary file (never the target): remove those of this output."""
+    stems = (out_csv.name, res.fruits_csv_path(out_csv).name, res.manifest_path(out_csv).name)
+    found = [p for p in out_csv.parent.glob(".*") if p.name[1:].startswith(stems)]
+    for folder in (res.json_dir(out_csv), overlay_dir):
+        if folder is not None and folder.is_dir():
+            found += [p for p in folder.glob(".*") if p.suffix not in (".json", ".jpg")]
+    for p in found:
+        if p.is_file():
+            p.unlink(missing_ok=True)
 
 
 def _count(summary: BatchSummary, status: str) -> None:
