@@ -18,6 +18,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "pair": ("applepheno.device.cli.pair", "inspect a recorded camera pair"),
     "measure": ("applepheno.device.cli.measure", "measure the five phenotypes of recorded pairs"),
     "evaluate": ("applepheno.device.cli.evaluate", "compare measured phenotypes with ground truth"),
+    "report": ("applepheno.device.cli.report", "write a static HTML report of measured trees"),
     "calibrate": ("applepheno.device.cli.calibrate", "estimate a phone's camera-pair calibration"),
     "sim": ("applepheno.sim.cli", "render synthetic orchard pairs and datasets"),
     "train": ("applepheno.train.cli", "train the YOLOv5s detector"),

@@ -23,6 +23,11 @@ TREE_COLUMNS = [
 FRUIT_COLUMNS = ["tree", "fruit", "x1", "y1", "x2", "y2", "horizontal_mm", "vertical_mm", "depth_mm", "flag"]
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+_FILE_MODE = 0o666 & ~_UMASK
+
+
 def write_atomic(path: Path, text: str) -> None:
     write_atomic_bytes(path, text.encode())
 
@@ -33,6 +38,7 @@ def write_atomic_bytes(path: Path, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+        os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600; the output is for others to read as well
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
