@@ -1,6 +1,7 @@
 """Synthetic orchard: recorded phone pairs and labelled training images with exact ground truth.
 
-scene.py     the orchard row, trellis, light and the tripod rig, all from one seed;  trees.py  one tree, its leaves and fruit
+scene.py     the orchard row, trellis, light and the tripod rig, all from one seed
+trees.py     one tree: trunk and graft, laterals, leaves and fruit
 cameras.py   the profile's two pinhole cameras placed in the world (baseline, misalignment, pitch/roll)
 render.py    one frame: background, then tubes, fruit, leaves and wires far to near, with id and depth buffers
 shading.py   the frame buffers and the camera-space light;  background.py  sky, hedge, ground and shadows

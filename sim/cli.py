@@ -42,6 +42,10 @@ def _knobs(args: argparse.Namespace) -> Knobs:
         if not -30.0 <= args.pitch_deg <= 30.0:
             raise UserError(f"--pitch-deg: must be within +-30, got {args.pitch_deg}")
         k.pitch_deg = args.pitch_deg
+    if getattr(args, "landscape", None) is not None:
+        k.landscape = args.landscape
+    if getattr(args, "fit_landscape", False):
+        k.fit_landscape = True
     if getattr(args, "unit_seed", None) is not None:
         from applepheno.sim.scene import unit_knobs
 
@@ -138,6 +142,10 @@ def register(parser: argparse.ArgumentParser) -> None:
                         "shared by every pair (and by `sim calibration-scene --unit-seed U`)")
     p.add_argument("--pitch-deg", type=float, default=None,
                    help="the phone's exact pitch in degrees (up positive) instead of aiming at the tree top")
+    p.add_argument("--landscape", choices=["left", "right"], default=None,
+                   help="hold the phone in landscape, its top to the left or right (default: portrait)")
+    p.add_argument("--fit-landscape", action="store_true",
+                   help="stand where a landscape photo would (the portrait twin of a --landscape pair)")
     p.add_argument("--workers", type=int, default=1)
     p.set_defaults(func=cmd_pairs)
 

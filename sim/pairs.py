@@ -18,6 +18,7 @@ from PIL import Image
 from PIL.TiffImagePlugin import IFDRational
 
 from applepheno.device.capture import camera2
+from applepheno.device.capture.orientation import photo_turn
 from applepheno.device.capture.profiles import CameraSpec, PhoneProfile
 from applepheno.sim import sensor
 from applepheno.sim.cameras import ViewCamera, make_cameras, misalignment, scaled_spec
@@ -47,15 +48,17 @@ class RenderedPair:
     truth: dict
 
 
-def vfov_half_deg(spec: CameraSpec) -> float:
-    return math.degrees(math.atan2(spec.height_px / 2.0, spec.focal_px))
+def vfov_half_deg(spec: CameraSpec, landscape: bool = False) -> float:
+    """Half the vertical field of view of the upright photo (in landscape: the sensor's short side)."""
+    return math.degrees(math.atan2((spec.width_px if landscape else spec.height_px) / 2.0, spec.focal_px))
 
 
 def pair_scene(profile: PhoneProfile, seed: int | list[int], knobs: Knobs | None = None,
                distance_mm: float | None = None) -> Scene:
+    knobs = knobs or Knobs()
     rng = np.random.default_rng(seed)
-    return make_scene(rng, knobs or Knobs(), seed=seed, vfov_half_deg=vfov_half_deg(profile.main),
-                      distance_mm=distance_mm)
+    fit = vfov_half_deg(profile.main, knobs.landscape is not None or knobs.fit_landscape)
+    return make_scene(rng, knobs, seed=seed, vfov_half_deg=fit, distance_mm=distance_mm)
 
 
 def render_photos(profile: PhoneProfile, scene: Scene, scale: float = 1.0) -> RenderedPair:
@@ -110,16 +113,25 @@ def exif_bytes(profile: PhoneProfile, spec: CameraSpec, width_px: int, height_px
     return exif.tobytes()
 
 
-def encode_jpeg(rgb_upright: np.ndarray, profile: PhoneProfile, spec: CameraSpec, datetime: str, quality: int,
-                sensor_orientation: bool, exposure_s: float, iso: int) -> bytes:
-    """JPEG bytes; with sensor_orientation the pixels are the landscape array and Orientation is 6."""
+# EXIF Orientation of a photo whose pixels are the phone's portrait frame (upright in portrait), stored as is
+# or as the sensor array (the portrait frame turned counter-clockwise), by how the phone was held.
+ORIENTATION_TAGS = {None: (1, 6), "left": (8, 1), "right": (6, 3)}
+
+
+def encode_jpeg(rgb_portrait: np.ndarray, profile: PhoneProfile, spec: CameraSpec, datetime: str, quality: int,
+                sensor_orientation: bool, exposure_s: float, iso: int, landscape: str | None = None) -> bytes:
+    """JPEG bytes of the portrait-frame render; with sensor_orientation the pixels are the landscape array.
+
+    The tag makes the picture upright as the phone was held: in portrait 1 (or 6 for the sensor array).
+    """
+    as_is, as_sensor = ORIENTATION_TAGS[landscape]
     if sensor_orientation:
         # Orientation 6 = show rotated 90 degrees clockwise, so store the upright image turned counter-clockwise.
-        pixels = np.ascontiguousarray(np.rot90(rgb_upright, k=1))
-        orientation = 6
+        pixels = np.ascontiguousarray(np.rot90(rgb_portrait, k=1))
+        orientation = as_sensor
     else:
-        pixels = rgb_upright
-        orientation = 1
+        pixels = rgb_portrait
+        orientation = as_is
     h, w = pixels.shape[:2]
     exif = exif_bytes(profile, spec, w, h, orientation, datetime, exposure_s, iso)
     buf = io.BytesIO()
@@ -165,18 +177,67 @@ def write_pair(pair: RenderedPair, out_dir: Path, capture_json: bool = True, sen
     exposure = 1.0 / 250.0 if pair.scene.light.sunny else 1.0 / 100.0
     # The ultra-wide photo is taken a moment after the main one (the paper replays touches).
     uw_time = _add_seconds(rig.datetime, 1)
+    landscape = pair.scene.knobs.landscape
     main_jpg = encode_jpeg(pair.main_rgb, prof, main_spec, rig.datetime, rig.jpeg_quality, sensor_orientation,
-                           exposure, 100)
+                           exposure, 100, landscape)
     uw_jpg = encode_jpeg(pair.uw_rgb, prof, uw_spec, uw_time, rig.jpeg_quality, sensor_orientation,
-                         exposure, 160)
+                         exposure, 160, landscape)
     atomic_write(out_dir / "main.jpg", main_jpg)
     atomic_write(out_dir / "ultrawide.jpg", uw_jpg)
     if capture_json:
         atomic_write(out_dir / "capture.json", json.dumps(capture_dict(pair), indent=1).encode())
     truth = dict(pair.truth)
+    if landscape is not None:
+        truth = truth_in_upright(truth, ORIENTATION_TAGS[landscape][0], main_spec.width_px, main_spec.height_px)
     truth["files"] = {"sensor_orientation": sensor_orientation, "capture_json": capture_json,
-                      "datetime_main": rig.datetime, "datetime_ultrawide": uw_time}
+                      "datetime_main": rig.datetime, "datetime_ultrawide": uw_time, "landscape": landscape}
     atomic_write(out_dir / "truth.json", json.dumps(truth, indent=1).encode())
+
+
+# truth.json's entries in the main camera frame (3-vectors) and in main-image pixels, by key
+CAMERA_VECTORS = ("center_mm", "graft_center_mm", "trunk_base_mm", "axis_main", "trunk_axis_main",
+                  "gravity_down_main")
+CAMERA_ROTATIONS = ("rotation_uw_from_main", "rotation_main_from_uw")
+
+
+def truth_in_upright(truth: dict, orientation: int, width_px: int, height_px: int) -> dict:
+    """truth.json moved from the phone's portrait frame to the upright landscape photo: boxes, points, camera
+    vectors and rotations, the main camera's size and principal point, and the trunk's image inclination."""
+    turn = photo_turn(width_px, height_px, orientation)
+    w2, h2 = turn.size(width_px, height_px)
+
+    def point(xy):
+        return list(turn.point_px(float(xy[0]), float(xy[1]), width_px, height_px))
+
+    def box(b):
+        (xa, ya), (xb, yb) = point(b[:2]), point(b[2:])
+        return [min(xa, xb), min(ya, yb), max(xa, xb), max(ya, yb)]
+
+    def walk(node, key=""):
+        if isinstance(node, dict):
+            return {k: walk(v, k) for k, v in node.items()}
+        if node is None:
+            return None
+        if key == "box" or key.endswith("box_px"):
+            return box(node)
+        if key.endswith("center_px"):
+            return point(node)
+        if key in CAMERA_VECTORS:
+            return [float(v) for v in turn.vector(node)]
+        if key in CAMERA_ROTATIONS:
+            return turn.rotation(np.asarray(node)).tolist()
+        if key == "image_inclination_deg" and turn.swaps_axes:
+            return 90.0 - float(node)  # measured against the portrait frame's vertical, now the horizontal
+        if isinstance(node, list):
+            return [walk(v, key) for v in node]
+        return node
+
+    out = walk(truth)
+    main = out["camera"]["main"]
+    main["cx_px"], main["cy_px"] = point((main["cx_px"], main["cy_px"]))
+    main["width_px"], main["height_px"] = w2, h2
+    out["units"] = truth["units"] + f"; taken {turn.name}: all of it in the upright landscape photo's axes"
+    return out
 
 
 def tree_seed(seed: int, index: int) -> list[int]:

@@ -147,6 +147,11 @@ class Knobs:
     unit_misalign_deg: tuple[float, float, float] | None = None
     unit_distortion_android: tuple[float, float, float, float, float] | None = None
     pitch_deg: float | None = None  # the phone's exact pitch (posture studies) instead of aim + tripod error
+    # A photo held in landscape: "left" or "right" is where the phone's top points (the rig rolls by 90 degrees).
+    landscape: str | None = None
+    # Aim and step back as a landscape photo must (its vertical view is the portrait's horizontal one), also
+    # for a portrait photo: the portrait twin of a landscape capture, from the same place.
+    fit_landscape: bool = False
 
     @staticmethod
     def ideal() -> Knobs:
@@ -314,6 +319,9 @@ def make_rig(rng: np.random.Generator, knobs: Knobs, tree_height_mm: float, dist
     # The tripod's pitch error, as large as the knob allows without losing the root or the top.
     pitch = aim + float(rng.uniform(-1.0, 1.0)) * min(knobs.pitch_max_deg, slack)
     roll = float(rng.uniform(-knobs.roll_max_deg, knobs.roll_max_deg))
+    if knobs.landscape is not None:
+        # Positive roll turns the image content counter-clockwise, as a phone turned clockwise (top right) sees.
+        roll += {"right": 90.0, "left": -90.0}[knobs.landscape]
     mis = tuple(float(v) for v in rng.uniform(-knobs.misalign_max_deg, knobs.misalign_max_deg, 3))
     gain = float(rng.uniform(*knobs.uw_exposure_range))
     cg = tuple(float(v) for v in 1.0 + rng.uniform(-knobs.uw_color_shift, knobs.uw_color_shift, 3))

@@ -104,8 +104,8 @@ def test_different_aspect_ratio_is_an_error(tmp_path):
     with pytest.raises(UserError) as exc:
         read_pair(folder)
     assert str(exc.value).startswith(str(folder / "ultrawide.jpg")) and "aspect ratio" in str(exc.value)
-    turned = make_realme_pair(tmp_path / "q", uw_size=(204, 153))  # landscape capture
-    with pytest.raises(UserError, match="turned by 90 degrees"):
+    turned = make_realme_pair(tmp_path / "q", uw_size=(204, 153))  # the ultra-wide alone in landscape
+    with pytest.raises(UserError, match=r"ultrawide\.jpg: taken landscape.*not one capture of the pair"):
         read_pair(turned)
 
 
@@ -154,10 +154,17 @@ def test_no_focal_length_falls_back_with_a_warning(tmp_path):
 def test_real_phone_files_exif_only(tmp_path):
     me = EXIF_DIR / "metadata-extractor"
     hdr, j3 = EXIF_DIR / "iphone_hdr_NO.jpg", me / "Samsung SM-J327T1.jpg"
-    pair = read_pair((j3, hdr), baseline_mm=10)
-    assert pair.main.path == str(hdr)  # 4.15 mm > 2.47 mm, despite the order given
-    assert any("35 mm value includes digital zoom" in w for w in pair.warnings)
+    # The iPhone 6 photo is landscape (stored so, Orientation 1), the J3 one portrait: no one capture.
+    with pytest.raises(UserError, match=r"SM-J327T1\.jpg: taken portrait .*not one capture of the pair"):
+        read_pair((j3, hdr), baseline_mm=10)
+    pair = read_pair((j3, me / "Apple iPhone 4S.jpg"), baseline_mm=10)
+    assert pair.main.path == str(me / "Apple iPhone 4S.jpg")  # 4.28 mm > 2.47 mm, despite the order given
     assert (pair.ultrawide.width_px, pair.ultrawide.height_px) == (1932, 2576)  # Orientation 6 honoured
+    s7 = me / "Samsung SM-G935L (Galaxy S7 Edge).jpg"
+    pair = read_pair((hdr, s7), baseline_mm=10)  # both landscape, Orientation 1
+    assert any("35 mm value includes digital zoom" in w for w in pair.warnings)
+    assert pair.baseline_mm == (10.0, 0.0, 0.0)  # the phone's top assumed to the left: ultra-wide to the right
+    assert any("top is assumed to the left" in n for n in pair.notes)
     # Lumia 800 has no focal length at all: a clear error in EXIF-only mode, never a crash
     with pytest.raises(UserError, match="Lumia 800.jpg: EXIF-only mode needs FocalLengthIn35mmFilm"):
         read_pair((me / "Nokia Lumia 800.jpg", me / "Samsung SM-G935L (Galaxy S7 Edge).jpg"), baseline_mm=10)

@@ -27,6 +27,7 @@ import numpy as np
 from applepheno.device.capture import camera2
 from applepheno.device.capture.exif import FULL_FRAME_DIAGONAL_MM, ExifInfo, digital_zoom_warnings, read_exif
 from applepheno.device.capture.images import check_complete, read_image
+from applepheno.device.capture.orientation import Turn, photo_turn
 from applepheno.device.capture.profiles import CameraSpec, PhoneProfile, load_profile, profile_for_exif
 from applepheno.device.geometry import Intrinsics
 from applepheno.errors import UserError
@@ -157,10 +158,8 @@ def _same_aspect(w: int, h: int, ref_w: float, ref_h: float) -> bool:
 
 def _aspect_error(info: ExifInfo, ref_w: float, ref_h: float, what: str) -> UserError:
     w, h = info.upright_width_px, info.upright_height_px
-    turned = " (the photo is turned by 90 degrees: landscape captures are not supported)" \
-        if _same_aspect(w, h, ref_h, ref_w) else ""
     return UserError(f"{info.path}: {w} x {h} px has a different aspect ratio from {what} "
-                     f"{ref_w:.0f} x {ref_h:.0f}{turned}")
+                     f"{ref_w:.0f} x {ref_h:.0f} (cropped, or EXIF Orientation {info.orientation} is wrong)")
 
 
 def _is_centred(spec: CameraSpec) -> bool:
@@ -199,9 +198,9 @@ def _from_exif_only(info: ExifInfo, warnings: list[str]) -> Intrinsics:
 
 
 def _from_capture(info: ExifInfo, cam: camera2.CaptureCamera, role: str, capture_path: str,
-                  warnings: list[str]) -> tuple[Intrinsics, float | None]:
+                  warnings: list[str], turn: Turn) -> tuple[Intrinsics, float | None]:
     """capture.json intrinsics at the photo's resolution, and the pixel size there (um) if recorded."""
-    intr = cam.intrinsics
+    intr = turn.intrinsics(cam.intrinsics)
     w, h = info.upright_width_px, info.upright_height_px
     s = w / intr.width_px
     if (w, h) != (intr.width_px, intr.height_px):
@@ -234,6 +233,28 @@ def _fmt_vec(b: tuple[float, ...]) -> str:
     return "(" + ", ".join(f"{round(v, 3) + 0.0:g}" for v in b) + ")"
 
 
+def _pair_turn(main: ExifInfo, notes: list[str]) -> Turn:
+    """How the phone was held, from the main photo."""
+    turn = photo_turn(main.width_px, main.height_px, main.orientation, str(main.path))
+    if not turn.identity:
+        b = turn.vector((0.0, 1.0, 0.0))
+        side = {(1, 0): "right of", (-1, 0): "left of", (0, -1): "above"}.get((round(b[0]), round(b[1])), "beside")
+        notes.append(f"{turn.name} (EXIF Orientation {main.orientation}): the ultra-wide sits {side} the main "
+                     "camera in the upright photo")
+        if main.width_px > main.height_px and main.orientation in (None, 1):
+            notes.append("a landscape photo stored upright with Orientation 1 does not say which way the phone "
+                         "was turned: its top is assumed to the left (as the sensor stores it)")
+    return turn
+
+
+def _check_same_turn(turn: Turn, main: ExifInfo, uw: ExifInfo) -> None:
+    turn_uw = photo_turn(uw.width_px, uw.height_px, uw.orientation, str(uw.path))
+    if turn_uw.matrix != turn.matrix:
+        raise UserError(f"{uw.path}: taken {turn_uw.name} (EXIF Orientation {uw.orientation}) but "
+                        f"{Path(main.path).name} {turn.name} (Orientation {main.orientation}): not one capture "
+                        "of the pair")
+
+
 def read_pair(path_or_paths: str | Path | tuple | list, phone: str | None = None,
               baseline_mm: float | tuple | None = None) -> RecordedPair:
     """Read a recorded pair's EXIF and geometry (no pixels decoded except to check completeness)."""
@@ -244,6 +265,7 @@ def read_pair(path_or_paths: str | Path | tuple | list, phone: str | None = None
         check_complete(p)
         infos.append(info)
     main_info, uw_info, notes, warnings = _decide_roles(infos[0], infos[1], by_name)
+    turn = _pair_turn(main_info, notes)
 
     profile: PhoneProfile | None = None
     if phone:
@@ -283,14 +305,22 @@ def read_pair(path_or_paths: str | Path | tuple | list, phone: str | None = None
         spec = getattr(profile, role) if profile else None
         pixel_um: float | None = None
         if cap_cam is not None and cap_cam.intrinsics is not None:
-            intr, pixel_um = _from_capture(info, cap_cam, role, str(capture_path), warnings)
+            try:
+                intr, pixel_um = _from_capture(info, cap_cam, role, str(capture_path), warnings, turn)
+            except UserError:
+                _check_same_turn(turn, main_info, uw_info)  # a photo held the other way: say that instead
+                raise
             sources[role] = "capture.json"
             if spec is not None:
                 warnings.extend(digital_zoom_warnings(info, spec.focal_35mm))
             else:
                 warnings.extend(digital_zoom_warnings(info))
         elif spec is not None:
-            intr, spec = _from_profile(info, spec, role, warnings)
+            try:
+                intr, spec = _from_profile(info, turn.spec(spec), role, warnings)
+            except UserError:
+                _check_same_turn(turn, main_info, uw_info)
+                raise
             pixel_um = spec.pixel_size_um
             sources[role] = "profile"
         else:
@@ -300,9 +330,11 @@ def read_pair(path_or_paths: str | Path | tuple | list, phone: str | None = None
         if pixel_um is None and focal_mm is not None:
             pixel_um = focal_mm * 1000.0 / intr.focal_px
         kappa = cap_cam.distortion_android_upright if cap_cam is not None else None
-        kappa = kappa if kappa is not None and any(kappa) else None
+        kappa = turn.android_distortion(kappa) if kappa is not None and any(kappa) else None
         if kappa is not None:
             dist_cv: tuple[float, ...] | None = camera2.opencv_from_android_distortion(kappa)[0]
+        elif spec is not None and sources[role] == "capture.json" and any(spec.distortion):
+            dist_cv = turn.opencv_distortion(spec.distortion)
         elif spec is not None and any(spec.distortion):
             dist_cv = tuple(spec.distortion)
         else:
@@ -311,6 +343,8 @@ def read_pair(path_or_paths: str | Path | tuple | list, phone: str | None = None
         warnings.extend(f"{Path(info.path).name}: {n}" for n in info.notes)
         cams[role] = PairCamera(str(info.path), role, intr.width_px, intr.height_px, intr, focal_mm, pixel_um,
                                 kappa, dist_cv, info.orientation, info)
+    # after the per-camera checks, which name a photo's own missing EXIF more precisely
+    _check_same_turn(turn, main_info, uw_info)
     if "exif-only" in sources.values() and profile is None:
         source = "exif-only"
     elif set(sources.values()) == {"capture.json"}:
@@ -337,8 +371,12 @@ def read_pair(path_or_paths: str | Path | tuple | list, phone: str | None = None
         raise UserError(f"{capture_path}: has no LENS_POSE_TRANSLATION for both cameras and there is no phone "
                         "profile; give --phone NAME or --baseline-mm")
 
+    # Every source gives these in the phone's portrait frame; the rest of the pipeline works in the photo's.
+    baseline = tuple(turn.vector(baseline))
     rotation = capture.rotation_main_from_ultrawide() if capture else None
+    rotation = turn.rotation(rotation) if rotation is not None else None
     gravity = capture.gravity_main() if capture else None
+    gravity = turn.vector(gravity) if gravity is not None else None
     return RecordedPair(
         main=cams["main"],
         ultrawide=cams["ultrawide"],

@@ -120,11 +120,15 @@ def _is_sidecar(path: Path) -> bool:
 
 
 # ---------------------------------------------------------------------------------------------- maths
-def preprocess(image_bgr: np.ndarray, spec: ModelSpec) -> tuple[np.ndarray, Letterbox]:
-    """uint8 BGR image -> float32 (3, H, W) network input and the letterbox that placed it."""
+def preprocess(image_bgr: np.ndarray, spec: ModelSpec, input_hw: tuple[int, int] | None = None
+               ) -> tuple[np.ndarray, Letterbox]:
+    """uint8 BGR image -> float32 (3, H, W) network input and the letterbox that placed it.
+
+    input_hw: the network input (default the sidecar's; a runtime with free input shapes may turn it).
+    """
     if image_bgr is None or image_bgr.ndim != 3 or image_bgr.shape[2] != 3:
         raise UserError(f"image of shape {getattr(image_bgr, 'shape', None)}: expected H x W x 3 BGR")
-    img, lb = letterbox(image_bgr, spec.input_hw, spec.pad_color)
+    img, lb = letterbox(image_bgr, input_hw or spec.input_hw, spec.pad_color)
     if spec.channel_order == "RGB":
         img = img[:, :, ::-1]
     chw = np.ascontiguousarray(img.transpose(2, 0, 1), dtype=np.float32)
@@ -206,6 +210,9 @@ class Detector:
     """Base: subclasses implement `run(chw) -> list of raw heads`."""
 
     backend = "?"
+    # A fully convolutional net takes a turned input where the runtime allows any shape: a landscape photo
+    # is then seen at the scale the model was trained at, not letterboxed to 3/4 of it.
+    free_input_shape = False
 
     def __init__(self, spec: ModelSpec, threads: int = 2, conf_thres: float = 0.25, iou_thres: float = 0.45):
         self.spec, self.threads, self.conf_thres, self.iou_thres = spec, int(threads), conf_thres, iou_thres
@@ -219,8 +226,15 @@ class Detector:
     def run(self, chw: np.ndarray) -> list[np.ndarray]:
         raise NotImplementedError
 
+    def input_hw_for(self, height_px: int, width_px: int) -> tuple[int, int]:
+        """The sidecar's input, turned by 90 degrees for a photo held the other way (where the runtime can)."""
+        h, w = self.spec.input_hw
+        if self.free_input_shape and (height_px > width_px) != (h > w) and height_px != width_px and h != w:
+            return w, h
+        return h, w
+
     def __call__(self, image_bgr: np.ndarray) -> list[Detection]:
-        chw, lb = preprocess(image_bgr, self.spec)
+        chw, lb = preprocess(image_bgr, self.spec, self.input_hw_for(*image_bgr.shape[:2]))
         rescue = bool(self.rescue_classes) and self.rescue_conf < self.conf_thres
         thres = np.full(self.spec.nc, self.conf_thres, dtype=np.float32)
         if rescue:  # only the rescued classes are decoded down to the floor: the others' NMS stays small
@@ -248,6 +262,7 @@ def rescue_single_objects(dets: list[Detection], conf_thres: float, classes: tup
 
 class NcnnDetector(Detector):
     backend = "ncnn"
+    free_input_shape = True
 
     def __init__(self, spec: ModelSpec, threads: int = 2, conf_thres: float = 0.25, iou_thres: float = 0.45,
                  param: Path | None = None, bin_path: Path | None = None, fp16: bool | None = None,
@@ -304,6 +319,9 @@ class OnnxRuntimeDetector(Detector):
             self.session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
         except Exception as exc:  # noqa: BLE001 - ort raises its own untyped errors for bad files
             raise UserError(f"{path}: onnxruntime cannot load this model ({exc.__class__.__name__})") from exc
+        # A model exported with fixed dimensions takes only its own shape; symbolic ones take any.
+        shape = self.session.get_inputs()[0].shape
+        self.free_input_shape = len(shape) == 4 and not all(isinstance(d, int) for d in shape[2:])
 
     def run(self, chw: np.ndarray) -> list[np.ndarray]:
         return self.session.run(self.spec.output_blobs, {self.spec.input_blob: chw[None]})
@@ -311,6 +329,7 @@ class OnnxRuntimeDetector(Detector):
 
 class OpenCVDetector(Detector):
     backend = "opencv"
+    free_input_shape = True
 
     def __init__(self, spec: ModelSpec, threads: int = 2, conf_thres: float = 0.25, iou_thres: float = 0.45,
                  onnx_path: Path | None = None):
