@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import struct
 from pathlib import Path
 
 import cv2
@@ -212,3 +213,23 @@ def test_truncated_and_trailer_files(tmp_path):
     junk.write_bytes(b"\x00\x01 not an image" * 10)
     with pytest.raises(UserError, match=str(junk)):
         read_image(junk)
+
+
+def _jpeg_claiming(path, width_px: int, height_px: int):
+    """A small real JPEG whose frame header (SOF0) claims another size: Pillow reads the header only."""
+    data = bytearray(cv2.imencode(".jpg", np.full((12, 16, 3), 128, np.uint8))[1].tobytes())
+    sof = data.index(b"\xff\xc0")
+    data[sof + 5:sof + 9] = struct.pack(">HH", height_px, width_px)
+    path.write_bytes(bytes(data))
+    return path
+
+
+def test_a_200_mp_photo_is_admitted_and_an_absurd_one_refused(tmp_path):
+    from applepheno.device.capture.images import MAX_PHOTO_PIXELS
+
+    big = read_exif(_jpeg_claiming(tmp_path / "192mp.jpg", 12000, 16000))  # Pillow alone refuses > 179 MP
+    assert (big.width_px, big.height_px) == (12000, 16000) and MAX_PHOTO_PIXELS >= 16320 * 12240
+    with pytest.raises(UserError, match=r"300mp\.jpg: 20000 x 15000 px \(300 MP\) is larger than any phone photo"):
+        read_exif(_jpeg_claiming(tmp_path / "300mp.jpg", 20000, 15000))
+    with pytest.raises(UserError, match=r"huge\.jpg: larger than any phone photo"):
+        read_exif(_jpeg_claiming(tmp_path / "huge.jpg", 60000, 60000))  # past Pillow's own hard stop

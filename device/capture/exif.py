@@ -14,6 +14,7 @@ from pathlib import Path
 
 from PIL import Image, UnidentifiedImageError
 
+from applepheno.device.capture.images import bomb_error, check_pixel_count, open_photo
 from applepheno.errors import UserError
 
 EXIF_IFD = 0x8769
@@ -79,10 +80,12 @@ def read_exif(path: str | Path) -> ExifInfo:
     """Read the EXIF fields of one photo. Unreadable / non-image / truncated header -> UserError."""
     path = Path(path)
     try:
-        with Image.open(path) as im:
+        with open_photo(path) as im:
             width, height = im.size
             exif = im.getexif()
             sub = exif.get_ifd(EXIF_IFD) if exif else {}
+    except Image.DecompressionBombError as exc:
+        raise bomb_error(path, exc) from None
     except FileNotFoundError:
         raise UserError(f"{path}: no such file") from None
     except IsADirectoryError:
@@ -92,6 +95,7 @@ def read_exif(path: str | Path) -> ExifInfo:
     except (OSError, SyntaxError, ValueError) as exc:
         raise UserError(f"{path}: cannot read the image header ({exc})") from None
 
+    check_pixel_count(path, width, height)
     notes: list[str] = []
     has_exif = bool(exif)
     if not has_exif:

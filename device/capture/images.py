@@ -10,6 +10,7 @@ costs a fraction of the full decode and never exists at full size. Output pixel 
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import cv2
@@ -21,6 +22,28 @@ from applepheno.errors import UserError
 REDUCED_FLAGS = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
                  8: cv2.IMREAD_REDUCED_COLOR_8}
 JPEG_SOI, JPEG_EOI = b"\xff\xd8", b"\xff\xd9"
+# The largest phone sensors on sale are 200 MP (16320 x 12240). Pillow's own guard (it refuses past 179 MP)
+# would refuse their photos; ours admits them and still refuses a header that claims far more.
+MAX_PHOTO_PIXELS = 250_000_000
+Image.MAX_IMAGE_PIXELS = MAX_PHOTO_PIXELS  # Pillow warns past this and refuses past twice it
+
+
+def check_pixel_count(path: str | Path, width_px: int, height_px: int) -> None:
+    if width_px * height_px > MAX_PHOTO_PIXELS:
+        raise UserError(f"{path}: {width_px} x {height_px} px ({width_px * height_px / 1e6:.0f} MP) is larger "
+                        f"than any phone photo (limit {MAX_PHOTO_PIXELS / 1e6:.0f} MP)")
+
+
+def open_photo(path: str | Path) -> Image.Image:
+    """Image.open without Pillow's warning between our limit and twice it: check_pixel_count says it once."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+        return Image.open(path)
+
+
+def bomb_error(path: str | Path, exc: Exception) -> UserError:
+    """Pillow's refusal of a header past twice the limit, as the one-line error of check_pixel_count."""
+    return UserError(f"{path}: larger than any phone photo (limit {MAX_PHOTO_PIXELS / 1e6:.0f} MP; {exc})")
 
 
 def is_jpeg(path: str | Path) -> bool:
@@ -52,9 +75,12 @@ def check_complete(path: str | Path) -> None:
     except OSError as exc:
         raise UserError(f"{path}: cannot read ({exc.strerror or exc})") from None
     try:
-        with Image.open(path) as im:
+        with open_photo(path) as im:
+            check_pixel_count(path, *im.size)
             im.draft("RGB", (max(1, im.size[0] // 8), max(1, im.size[1] // 8)))
             im.load()
+    except Image.DecompressionBombError as exc:
+        raise bomb_error(path, exc) from None
     except OSError as exc:
         what = "truncated or corrupt image" if "truncat" in str(exc).lower() else "cannot decode image"
         raise UserError(f"{path}: {what} ({exc})") from None
