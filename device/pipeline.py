@@ -26,6 +26,7 @@ from applepheno.device.measure.phenotypes import (
     stem_depth,
     stem_probes,
 )
+from applepheno.device.measure.plausibility import is_implausible
 from applepheno.device.measure.refine import stem_width
 from applepheno.device.measure.tree_top import find_tree_top
 from applepheno.device.stereo.matching import CLASS_OPTIONS, MatchResult, disparity_range_px, match_box
@@ -214,6 +215,13 @@ def trim_tree_top(objects: list[ObjectDepth], vp: VirtualPair, main_cam: Intrins
     return [trimmed if o is tree else o for o in objects], detail
 
 
+def _rescale_ultrawide(pair: RecordedPair, uw_dec: Intrinsics, scale: float) -> tuple[RecordedPair, Intrinsics]:
+    """The pair and the decoded ultra-wide's intrinsics with the ultra-wide's pixel focal multiplied by scale."""
+    intr = pair.ultrawide.intrinsics
+    uw = replace(pair.ultrawide, intrinsics=replace(intr, focal_px=intr.focal_px * scale))
+    return replace(pair, ultrawide=uw), replace(uw_dec, focal_px=uw_dec.focal_px * scale)
+
+
 def decode_pair(pair: RecordedPair, opts: PipelineOptions):
     """Decode both photos, the main one as small as the working focal allows, the two in parallel."""
     if opts.mode == "paper":
@@ -236,17 +244,31 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     timings["decode"] = (t1 - t0) * 1000
 
     rotation, distortion, rect = _rectification(pair, opts)
+    calib_flag, vfsf_note = None, None
+    # EXIF's 35 mm equivalents are whole millimetres: in EXIF-only mode the focal ratio comes from the
+    # calibration's far scene when it has one, else from this pair's features (self-calibration).
+    fit_focal = pair.source == "exif-only"
+    if fit_focal and opts.calibration is not None and getattr(opts.calibration, "focal_estimated", False):
+        vfsf_exif, fit_focal = pair.vfsf, False
+        pair, uw_dec = _rescale_ultrawide(pair, uw_dec, opts.calibration.uw_focal_scale)
+        vfsf_note = (f"vfsf from the calibration: {pair.vfsf:.4f} +- "
+                     f"{pair.vfsf * opts.calibration.uw_focal_scale_sigma:.4f} (EXIF {vfsf_exif:.4f})")
     vp = _virtual_pair(pair, main_img, uw_img, main_dec, uw_dec, rotation, distortion, opts)
-    calib_flag = None
     if opts.self_calibrate:
         from applepheno.device.stereo import calibration
 
         est = calibration.refine_per_pair(vp.main, vp.camera.intrinsics, uw_img, uw_dec, pair.baseline_mm,
-                                          opts.calibration, prior_R=rotation, uw_distortion=distortion)
+                                          opts.calibration, prior_R=rotation, uw_distortion=distortion,
+                                          fit_focal=fit_focal)
         if est.ok:
             rotation, rect = est.R_main_from_uw, rect + " + per-pair self-calibration"
             # the rotation was fitted together with this distortion: warp with both
             distortion = est.uw_distortion_opencv or distortion
+            if est.focal_estimated:
+                vfsf_exif = pair.vfsf
+                pair, uw_dec = _rescale_ultrawide(pair, uw_dec, est.uw_focal_scale)
+                vfsf_note = (f"vfsf estimated from features: {pair.vfsf:.4f} +- "
+                             f"{pair.vfsf * est.uw_focal_scale_sigma:.4f} (EXIF {vfsf_exif:.4f})")
             vp = _virtual_pair(pair, main_img, uw_img, main_dec, uw_dec, rotation, distortion, opts)
         else:
             # no correction at all is better than one fitted to a featureless or mismatched pair
@@ -301,7 +323,7 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     timings["measure"] = (t5 - t4) * 1000
     timings["total"] = (t5 - t0) * 1000
 
-    flags = [calib_flag] if calib_flag else []
+    flags = [f for f in (calib_flag, vfsf_note) if f]
     if not detected:
         flags.append("no detections")
     elif not consistent:
@@ -312,6 +334,12 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
                       ("tree_height", phen.tree_height)):
         if val.value_mm is None:
             flags.append(f"{name} missing")
+        elif is_implausible(val.flag):
+            why = val.detail.get("plausibility", {})
+            flags.append(f"{name} {val.flag} ({why.get('observed')} outside {why.get('range')})")
+    n_bad_fruit = sum(is_implausible(f.horizontal.flag) or is_implausible(f.vertical.flag) for f in phen.fruits)
+    if n_bad_fruit:
+        flags.append(f"{n_bad_fruit} of {len(phen.fruits)} fruit implausible (size or shape outside the ranges)")
     virtual = {
         "mode": cam.mode,
         "focal_px": round(cam.focal_px, 2),
@@ -321,4 +349,6 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
         "disparity_range_px": [round(d_min, 2), round(d_max, 2)],
         "vfsf": round(pair.vfsf, 4),
     }
+    if vfsf_note:
+        virtual["vfsf_source"] = vfsf_note
     return TreeResult(str(pair_path), pair, phen, detected, timings, virtual, rect, flags)

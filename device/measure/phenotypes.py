@@ -26,6 +26,7 @@ from applepheno.device.geometry import (
     trunk_diameter_from_box,
     trunk_diameter_paper,
 )
+from applepheno.device.measure.plausibility import check_phenotypes
 
 # Paper section 2.7: mean ground (graft) diameter over trunk diameter in its ground truth.
 GRAFT_TO_TRUNK_RATIO = 2.18
@@ -461,4 +462,6 @@ def measure_tree(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptio
     height = measure_height(tree, depth, src, cam, down, anchor)
     canopy = canopy_fruit_depths(objects, opts) if opts.fruit_depth == "canopy" else None
     fruits = [measure_fruit(f, objects, cam, opts, canopy) for f in objects if f.cls_name == "fruit"]
-    return Phenotypes(trunk, graft, height, fruits, incl, depth, src)
+    phen = Phenotypes(trunk, graft, height, fruits, incl, depth, src)
+    check_phenotypes(phen)  # a number outside the physical ranges is kept, but flagged, never "measured"
+    return phen
