@@ -83,13 +83,26 @@ def model_files(model: str | Path) -> list[Path]:
     return [side] + [p for p in named if p.is_file()]
 
 
+def runtime_sha256() -> str:
+    """A hash of the runtime's own code (device/): a change to the code can change every result, and the
+    package version is not bumped for each one."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes())
+    return h.hexdigest()
+
+
 def fingerprint(settings: BatchSettings) -> dict:
     """What decides a tree's result, with one hash over all of it: same fingerprint, same result."""
     model = settings.int8 or settings.model
     fp = {
         "applepheno": __version__,
+        "runtime_sha256": runtime_sha256(),
         "model_sha256": _sha256(model_files(model)),
         "calibration_sha256": _sha256([Path(settings.calib)]) if settings.calib else None,
+        # a profile given as a YAML path: its content decides the geometry, not its name
+        "phone_sha256": _sha256([Path(settings.phone)]) if settings.phone and Path(settings.phone).is_file() else None,
         "options": settings.result_options(),
     }
     fp["fingerprint"] = hashlib.sha256(json.dumps(fp, sort_keys=True).encode()).hexdigest()[:16]
