@@ -16,7 +16,7 @@ from applepheno.bench.harness import Timing, run_isolated
 from applepheno.errors import UserError
 
 PHONES = ("realme-gt-neo2", "huawei-p30", "xiaomi-10")
-STAGES = ("decode", "virtual_focal", "detect", "match", "measure", "total")
+STAGES = ("decode", "virtual_focal", "detect", "match", "dense", "measure", "total")
 PAPER_TREE_S = 10.0  # the paper: "within 10 s" per tree
 
 

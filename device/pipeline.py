@@ -28,7 +28,9 @@ from applepheno.device.measure.phenotypes import (
 )
 from applepheno.device.measure.plausibility import is_implausible
 from applepheno.device.measure.refine import stem_width
+from applepheno.device.measure.target import TargetDepth, parts_at_target_depth
 from applepheno.device.measure.tree_top import find_tree_top
+from applepheno.device.stereo.dense import dense_disparity
 from applepheno.device.stereo.matching import CLASS_OPTIONS, MatchResult, disparity_range_px, match_box
 from applepheno.device.stereo.virtual_focal import (
     VirtualPair,
@@ -49,6 +51,9 @@ class PipelineOptions:
     measure: MeasureOptions = field(default_factory=MeasureOptions)
     calibration: object | None = None  # applepheno.device.stereo.calibration.Calibration
     self_calibrate: bool = False
+    # parts of the target tree must lie within this range of its canopy's dense depth (measure/target.py,
+    # AGREE_RANGE); None leaves the dense map out
+    target_agree_range: tuple[float, float] | None = None
 
 
 @dataclass
@@ -70,6 +75,7 @@ class TreeResult:
     virtual: dict
     rectification: str
     flags: list[str]
+    target: TargetDepth | None = None
 
     def as_dict(self) -> dict:
         return {
@@ -82,6 +88,7 @@ class TreeResult:
             "virtual_camera": self.virtual,
             "warnings": list(self.pair.warnings),
             "flags": self.flags,
+            "target": None if self.target is None else self.target.as_dict(),
             "phenotypes": self.phenotypes.as_dict(),
             "detections": [
                 {
@@ -222,6 +229,21 @@ def _rescale_ultrawide(pair: RecordedPair, uw_dec: Intrinsics, scale: float) -> 
     return replace(pair, ultrawide=uw), replace(uw_dec, focal_px=uw_dec.focal_px * scale)
 
 
+def _check_target_depth(objects: list[ObjectDepth], vp: VirtualPair, main_cam: Intrinsics,
+                        disparity_range: tuple[float, float], offset_px: float, agree_range: tuple[float, float]
+                        ) -> tuple[list[ObjectDepth], TargetDepth]:
+    """Drop the target's parts that are not at its depth, by a dense map around its whole-tree box."""
+    tree = next((o for o in select_target(objects, main_cam) if o.cls_name == "whole_tree"), None)
+    if tree is None:
+        return objects, TargetDepth(None, 0.0, None)
+    cam = vp.camera
+    x1, y1, x2, y2 = (v * cam.main_scale for v in tree.box)
+    pad = 0.3 * (x2 - x1)  # SGBM needs room beside the tree for the search along the baseline
+    dense = dense_disparity(vp.main, vp.ultrawide, cam.baseline_dir, cam.focal_px, cam.baseline_length_mm,
+                            *disparity_range, crop_px=(x1 - pad, y1 - pad, x2 + pad, y2 + pad), offset_px=offset_px)
+    return parts_at_target_depth(objects, tree, dense, cam.main_scale, agree_range)
+
+
 def decode_pair(pair: RecordedPair, opts: PipelineOptions):
     """Decode both photos, the main one as small as the working focal allows, the two in parallel."""
     if opts.mode == "paper":
@@ -311,6 +333,12 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
                     None if d.match is None else d.match.score, None if d.match is None else d.match.reason)
         for i, d in enumerate(detected)
     ]
+    target = None
+    if opts.target_agree_range is not None:
+        objects, target = _check_target_depth(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px,
+                                              opts.target_agree_range)
+    t_dense = time.perf_counter()
+    timings["dense"] = (t_dense - t4) * 1000
     down = pair.gravity_main if opts.use_capture else None
     edges = read_stem_edges(vp, select_target(objects, pair.main.intrinsics), pair.main.intrinsics, opts.measure)
     top_detail = None
@@ -320,7 +348,7 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     if top_detail is not None and phen.tree_height.value_mm is not None:
         phen.tree_height.detail["top"] = top_detail
     t5 = time.perf_counter()
-    timings["measure"] = (t5 - t4) * 1000
+    timings["measure"] = (t5 - t_dense) * 1000
     timings["total"] = (t5 - t0) * 1000
 
     flags = [f for f in (calib_flag, vfsf_note) if f]
@@ -351,4 +379,7 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     }
     if vfsf_note:
         virtual["vfsf_source"] = vfsf_note
-    return TreeResult(str(pair_path), pair, phen, detected, timings, virtual, rect, flags)
+    if target is not None and target.dropped:
+        flags.append(f"{len(target.dropped)} part(s) dropped: not at the target tree's depth "
+                     f"({', '.join(sorted({d['class'] for d in target.dropped}))})")
+    return TreeResult(str(pair_path), pair, phen, detected, timings, virtual, rect, flags, target)
