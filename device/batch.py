@@ -83,12 +83,17 @@ def model_files(model: str | Path) -> list[Path]:
     return [side] + [p for p in named if p.is_file()]
 
 
+MEASURING_CODE = ("capture", "stereo", "detect", "measure", "pipeline.py", "geometry.py")  # under device/
+
+
 def runtime_sha256() -> str:
-    """A hash of the runtime's own code (device/): a change to the code can change every result, and the
-    package version is not bumped for each one."""
+    """A hash of the code that measures (device/'s stages, not its CLI, batch or report): a change there can
+    change every result, and the package version is not bumped for each one."""
     root = Path(__file__).resolve().parent
+    files = [root / part for part in MEASURING_CODE if part.endswith(".py")]
+    files += [f for part in MEASURING_CODE if not part.endswith(".py") for f in (root / part).rglob("*.py")]
     h = hashlib.sha256()
-    for p in sorted(root.rglob("*.py")):
+    for p in sorted(files):
         h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes())
     return h.hexdigest()
 
