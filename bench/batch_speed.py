@@ -7,7 +7,9 @@ Each round runs the three ways one after the other on the same pairs into fresh 
 weighs on all three alike); the figures are the medians over rounds. The Dask cluster is started before the
 clock starts, as a campaign's cluster would already be running, and its workers restarted before each run,
 so each way loads its detectors on the clock (the pool also starts its processes on it).
-The results.csv of every run must be byte-identical: the bench fails otherwise.
+The results.csv of every run must be byte-identical: the bench fails otherwise. Workers import the code
+afresh, so on a tree that others edit, run it from a clone (PYTHONPATH to a checkout whose applepheno/ links
+device/, bench/, sim/ ...), as bench/results/batch_speed.txt says it was.
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     rss: dict[str, float] = {w: 0.0 for w in WAYS}
     loads: list[float] = []
     csv_bytes: set[bytes] = set()
+    code0 = batch.runtime_sha256()  # a tree edited under the bench changes results: say so
     tmp = Path(tempfile.mkdtemp(prefix="batch_speed_"))
     try:
         with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
@@ -129,6 +132,8 @@ def main(argv: list[str] | None = None) -> int:
         f"results.csv byte-identical across all {len(WAYS) * args.rounds} runs: {len(csv_bytes) == 1}",
         "1 local worker: the detector on 2 threads in this process; 2 workers: 1 thread each. RSS of the "
         "1-worker way is this bench process (Dask client included); of the others, the worker processes.",
+        f"code measured: {Path(batch.__file__).parent} (measuring code sha256 {batch.runtime_sha256()[:12]}, "
+        f"unchanged during the bench: {batch.runtime_sha256() == code0})",
         "command: python -m applepheno.bench.batch_speed " + " ".join(argv if argv is not None else sys.argv[1:]),
     ]
     text = "\n".join(lines) + "\n"
