@@ -15,6 +15,7 @@ import numpy as np
 
 from applepheno.device.capture.pair import RecordedPair, load_images, read_pair
 from applepheno.device.geometry import Intrinsics
+from applepheno.device.measure.ground_contact import find_ground_contact
 from applepheno.device.measure.phenotypes import (
     MeasureOptions,
     ObjectDepth,
@@ -30,7 +31,7 @@ from applepheno.device.measure.plausibility import is_implausible
 from applepheno.device.measure.refine import stem_width
 from applepheno.device.measure.target import TargetDepth, parts_at_target_depth
 from applepheno.device.measure.tree_top import find_tree_top
-from applepheno.device.stereo.dense import dense_disparity
+from applepheno.device.stereo.dense import DenseDisparity, dense_disparity
 from applepheno.device.stereo.matching import CLASS_OPTIONS, MatchResult, disparity_range_px, match_box
 from applepheno.device.stereo.virtual_focal import (
     VirtualPair,
@@ -229,19 +230,46 @@ def _rescale_ultrawide(pair: RecordedPair, uw_dec: Intrinsics, scale: float) -> 
     return replace(pair, ultrawide=uw), replace(uw_dec, focal_px=uw_dec.focal_px * scale)
 
 
-def _check_target_depth(objects: list[ObjectDepth], vp: VirtualPair, main_cam: Intrinsics,
-                        disparity_range: tuple[float, float], offset_px: float, agree_range: tuple[float, float]
-                        ) -> tuple[list[ObjectDepth], TargetDepth]:
-    """Drop the target's parts that are not at its depth, by a dense map around its whole-tree box."""
+def dense_around_target(objects: list[ObjectDepth], vp: VirtualPair, main_cam: Intrinsics,
+                        disparity_range: tuple[float, float], offset_px: float
+                        ) -> tuple[ObjectDepth | None, DenseDisparity | None]:
+    """The target's whole-tree box and the dense map around it (None, None without a whole-tree box)."""
     tree = next((o for o in select_target(objects, main_cam) if o.cls_name == "whole_tree"), None)
     if tree is None:
-        return objects, TargetDepth(None, 0.0, None)
+        return None, None
     cam = vp.camera
     x1, y1, x2, y2 = (v * cam.main_scale for v in tree.box)
-    pad = 0.3 * (x2 - x1)  # SGBM needs room beside the tree for the search along the baseline
+    # room beside the tree for SGBM's search along the baseline, and below it for the ground at its foot
+    pad = 0.3 * (x2 - x1)
     dense = dense_disparity(vp.main, vp.ultrawide, cam.baseline_dir, cam.focal_px, cam.baseline_length_mm,
-                            *disparity_range, crop_px=(x1 - pad, y1 - pad, x2 + pad, y2 + pad), offset_px=offset_px)
-    return parts_at_target_depth(objects, tree, dense, cam.main_scale, agree_range)
+                            *disparity_range, crop_px=(x1 - pad, y1 - pad, x2 + pad, y2 + 2 * pad),
+                            offset_px=offset_px)
+    return tree, dense
+
+
+def set_tree_base(objects: list[ObjectDepth], dense: DenseDisparity | None, vp: VirtualPair, main_cam: Intrinsics,
+                  offset_px: float = 0.0) -> tuple[list[ObjectDepth], dict | None]:
+    """The target's whole-tree box with its bottom moved to where the stem meets the ground plane of the pair."""
+    target = select_target(objects, main_cam)
+    trees = [o for o in target if o.cls_name == "whole_tree"]
+    depth, _ = stem_depth(target)
+    if not trees or depth is None or dense is None:
+        return objects, None
+    tree, cam = trees[0], vp.camera
+    stems = [o for o in target if o.cls_name in ("trunk", "graft")]
+    stem_x = max(stems, key=lambda o: o.box[3]).center[0] if stems else (tree.box[0] + tree.box[2]) / 2
+    box_v = tuple(v * cam.main_scale for v in tree.box)
+    stem_disp = cam.focal_px * cam.baseline_length_mm / depth + offset_px
+    gc = find_ground_contact(dense, box_v, stem_x * cam.main_scale, stem_disp)
+    detail = {"method": "ground-contact", "box_bottom_px": round(tree.box[3], 1), "ground_cells": gc.cells,
+              "ground_rms_px": None if gc.rms_px is None else round(gc.rms_px, 3)}
+    if gc.y_px is None:
+        detail["reason"] = gc.reason
+        return objects, detail
+    new_bottom = float(cam.to_main_px([[0.0, gc.y_px]])[0][1])
+    detail["moved_px"] = round(new_bottom - tree.box[3], 1)
+    based = replace(tree, box=(tree.box[0], tree.box[1], tree.box[2], new_bottom))
+    return [based if o is tree else o for o in objects], detail
 
 
 def decode_pair(pair: RecordedPair, opts: PipelineOptions):
@@ -333,10 +361,11 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
                     None if d.match is None else d.match.score, None if d.match is None else d.match.reason)
         for i, d in enumerate(detected)
     ]
-    target = None
-    if opts.target_agree_range is not None:
-        objects, target = _check_target_depth(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px,
-                                              opts.target_agree_range)
+    target, dense = None, None
+    if opts.target_agree_range is not None or opts.measure.tree_base == "stereo":
+        tree, dense = dense_around_target(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px)
+        if opts.target_agree_range is not None:
+            objects, target = parts_at_target_depth(objects, tree, dense, cam.main_scale, opts.target_agree_range)
     t_dense = time.perf_counter()
     timings["dense"] = (t_dense - t4) * 1000
     down = pair.gravity_main if opts.use_capture else None
@@ -344,9 +373,14 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     top_detail = None
     if opts.measure.tree_top == "stereo":
         objects, top_detail = trim_tree_top(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px)
+    base_detail = None
+    if opts.measure.tree_base == "stereo":
+        objects, base_detail = set_tree_base(objects, dense, vp, pair.main.intrinsics, offset_px)
     phen = measure_tree(objects, pair.main.intrinsics, opts.measure, down, edges)
     if top_detail is not None and phen.tree_height.value_mm is not None:
         phen.tree_height.detail["top"] = top_detail
+    if base_detail is not None and phen.tree_height.value_mm is not None:
+        phen.tree_height.detail["base"] = base_detail
     t5 = time.perf_counter()
     timings["measure"] = (t5 - t_dense) * 1000
     timings["total"] = (t5 - t0) * 1000

@@ -52,6 +52,9 @@ class MeasureOptions:
     trunk_graft_ratio_range: tuple[float, float] = (0.37, 0.57)
     fruit_depth: str = "canopy"  # or "own" (the paper: each fruit its own match, else the nearest object's)
     tree_top: str = "stereo"  # or "box": the whole-tree box's top as detected (device/measure/tree_top.py)
+    # "stereo": the height's bottom where the ground plane of the dense map meets the stem's disparity
+    # (device/measure/ground_contact.py); "box": the whole-tree box's bottom as detected
+    tree_base: str = "box"
     canopy_halfdepth_mm: float = 800.0  # fruit this far in front of / behind the stem are mismatches
     fruit_neighbours: int = 4
 

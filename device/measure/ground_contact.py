@@ -1,0 +1,83 @@
+"""Where the stem meets the ground, read from the pair: the bottom of the tree's height, not the box's.
+
+A detector ends its whole-tree box where its training labels did, and labellers disagree on where a tree
+begins: at the graft, at the soil line, somewhere in the grass. The pair knows. In a rectified pair the
+disparity of any plane is an affine function of the image coordinates, d = a x + b y + c, so the ground
+beside the tree is one such plane in the dense map, growing row by row towards the phone. The stem
+stands on it at the row where the plane's disparity, in the stem's column, reaches the stem's own
+disparity: that row is the tree's base.
+
+The plane is fitted to the dense map's cells in the lower part of the tree's box and below it, leaving out
+a band around the stem, by least squares with the outliers (the stem's neighbours, weeds, the next row's
+trunks) trimmed in three rounds. It is accepted only when it behaves as a ground does: disparity grows
+downwards, the fit is tight, and the base falls near the box's lower end.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from applepheno.device.stereo.dense import DenseDisparity
+
+LOWER_FROM = 0.55  # the box's lower 45 % and the map below it hold the ground beside the stem
+STEM_BAND = 0.12  # cells within this fraction of the box's width from the stem's column are left out
+MIN_CELLS = 200
+MAX_RESIDUAL_PX = 1.6  # rms of the trimmed fit, virtual px; real grounds gave 0.8-1.2 on tuning trees
+BASE_WINDOW = (0.6, 1.25)  # the base must lie within these fractions of the box's height from its top
+
+
+@dataclass(frozen=True)
+class GroundContact:
+    y_px: float | None  # virtual-image row of the base, None when the ground could not be read
+    reason: str | None
+    plane: tuple[float, float, float] | None = None  # d = a x + b y + c, virtual px
+    rms_px: float | None = None
+    cells: int = 0
+
+
+def fit_ground_plane(dense: DenseDisparity, tree_box: tuple[float, float, float, float], stem_x_px: float
+                     ) -> tuple[tuple[float, float, float] | None, float | None, int]:
+    """(a, b, c), the trimmed fit's rms and its cell count, or (None, None, n) when there is too little ground."""
+    x1, y1, x2, y2 = tree_box
+    rows, cols = dense.cells((dense.origin_px[0], y1 + LOWER_FROM * (y2 - y1), 1e9, 1e9))
+    d = dense.disparity_px[rows, cols]
+    ys = dense.origin_px[1] + dense.step * np.arange(rows.start, rows.stop)[:, None] + 0.0 * d
+    xs = dense.origin_px[0] + dense.step * np.arange(cols.start, cols.stop)[None, :] + 0.0 * d
+    keep = np.isfinite(d) & (np.abs(xs - stem_x_px) > STEM_BAND * (x2 - x1))
+    x, y, v = xs[keep], ys[keep], d[keep]
+    if v.size < MIN_CELLS:
+        return None, None, int(v.size)
+    a = np.column_stack([x, y, np.ones_like(x)])
+    sel = np.ones(v.size, bool)
+    for _ in range(3):
+        coef, *_ = np.linalg.lstsq(a[sel], v[sel], rcond=None)
+        res = v - a @ coef
+        mad = float(np.median(np.abs(res[sel]))) + 1e-6
+        sel = np.abs(res) < 2.5 * 1.4826 * mad
+        if sel.sum() < MIN_CELLS:
+            return None, None, int(sel.sum())
+    coef, *_ = np.linalg.lstsq(a[sel], v[sel], rcond=None)
+    rms = float(np.sqrt(np.mean((v[sel] - a[sel] @ coef) ** 2)))
+    return (float(coef[0]), float(coef[1]), float(coef[2])), rms, int(sel.sum())
+
+
+def find_ground_contact(dense: DenseDisparity, tree_box: tuple[float, float, float, float], stem_x_px: float,
+                        stem_disparity_px: float) -> GroundContact:
+    """The base row of the stem (virtual px) on the ground plane beside it; tree_box in virtual px."""
+    plane, rms, n = fit_ground_plane(dense, tree_box, stem_x_px)
+    if plane is None:
+        return GroundContact(None, f"too little ground beside the stem in the dense map ({n} cells)", cells=n)
+    a, b, c = plane
+    if b <= 0:
+        return GroundContact(None, "the fitted surface does not come nearer row by row: no ground", plane, rms, n)
+    if rms > MAX_RESIDUAL_PX:
+        return GroundContact(None, f"the ground fit is loose (rms {rms:.2f} px)", plane, rms, n)
+    y = (stem_disparity_px - a * stem_x_px - c) / b
+    x1, y1, x2, y2 = tree_box
+    lo, hi = BASE_WINDOW
+    if not y1 + lo * (y2 - y1) <= y <= y1 + hi * (y2 - y1):
+        return GroundContact(None, f"the ground reaches the stem's disparity at row {y:.0f}, far from the box's "
+                                   f"lower end ({y2:.0f})", plane, rms, n)
+    return GroundContact(float(y), None, plane, rms, n)
