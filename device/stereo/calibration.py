@@ -5,6 +5,10 @@ Per unit (`calibrate`), a capture of a far scene (a few hundred metres: no dispa
 constraint into a full 2D one, since then the ultra-wide point must land on the main point, which pins
 the weak angle and a constant disparity offset; `refine_per_pair` keeps that angle and refines the two
 well-observed ones for each orchard pair.
+
+A phone without a profile (intrinsics from EXIF's 35 mm equivalents, whole millimetres) has its focal ratio
+a few per cent off; the far scene sees a focal scale in both image directions, so `calibrate` then fits the
+ultra-wide's focal scale too and calib.yaml carries it (`ultrawide_focal_scale`).
 """
 
 from __future__ import annotations
@@ -64,6 +68,7 @@ class CalibrationCapture:
     main_distortion: tuple[float, ...] | None = None
     uw_distortion: tuple[float, ...] | None = None
     far: bool | None = None  # None: decide from the matches' parallax
+    focal_from_exif: bool = False  # intrinsics from EXIF's 35 mm equivalents (no profile, no capture.json)
 
 
 @dataclass(frozen=True)
@@ -89,6 +94,14 @@ class Calibration:
     # k1 k2 k3 p1 p2 (upright) and OpenCV k1 k2 p1 p2 k3 for warp_ultrawide's `distortion`.
     uw_distortion_android: tuple[float, ...] | None = None
     uw_distortion_opencv: tuple[float, ...] | None = None
+    # The ultra-wide's true pixel focal over the one from EXIF's 35 mm equivalent, when it was estimated
+    # (captures without a profile); sigma nan when not estimated.
+    uw_focal_scale: float = 1.0
+    uw_focal_scale_sigma: float = math.nan
+
+    @property
+    def focal_estimated(self) -> bool:
+        return math.isfinite(self.uw_focal_scale_sigma)
 
     def disparity_offset_at(self, focal_px: float) -> float:
         return self.disparity_offset_px * focal_px / self.focal_px
@@ -118,6 +131,10 @@ class Calibration:
                 "android_upright": [round(float(v), 8) for v in self.uw_distortion_android],
                 "opencv": [round(float(v), 8) for v in self.uw_distortion_opencv],
             },
+            "ultrawide_focal_scale": None if not self.focal_estimated else {
+                "value": round(float(self.uw_focal_scale), 7), "sigma": round(float(self.uw_focal_scale_sigma), 7),
+                "applies_to": "the ultra-wide pixel focal from EXIF FocalLengthIn35mmFilm (no phone profile)",
+            },
             "captures": list(self.captures),
         }
 
@@ -140,15 +157,16 @@ def capture_from_pair(path: str | Path, phone: str | None = None, baseline_mm: f
     main_img, uw_img, main_dec, uw_dec = load_images(pair, main_reduce=reduce, uw_reduce=1)
     cap = CalibrationCapture(main_img, main_dec, uw_img, uw_dec, tuple(pair.baseline_mm), name=str(path),
                              main_distortion=pair.main.distortion_opencv,
-                             uw_distortion=pair.ultrawide.distortion_opencv, far=far)
+                             uw_distortion=pair.ultrawide.distortion_opencv, far=far,
+                             focal_from_exif=pair.source == "exif-only")
     return cap, pair.phone
 
 
 def _capture_fit(cap: CalibrationCapture, prior: np.ndarray, opts: EstimateOptions, far_spread_px: float,
-                 fit_distortion: bool) -> tuple[Correspondences, RotationEstimate, bool]:
+                 fit_distortion: bool, fit_focal: bool = False) -> tuple[Correspondences, RotationEstimate, bool]:
     corr = correspondences(cap.main_img, cap.main_intr, cap.uw_img, cap.uw_intr, cap.baseline_mm, prior,
                            cap.main_distortion, cap.uw_distortion, opts)
-    est = estimate_from_correspondences(corr, opts, fit_distortion=fit_distortion)
+    est = estimate_from_correspondences(corr, opts, fit_distortion=fit_distortion, fit_focal=fit_focal)
     far = cap.far
     if far is None and est.ok:
         # Far: the inliers' parallax spread (p10..p90) is below far_spread_px ultra-wide pixels.
@@ -159,14 +177,16 @@ def _capture_fit(cap: CalibrationCapture, prior: np.ndarray, opts: EstimateOptio
 
 def calibrate(captures: Sequence[CalibrationCapture], phone: str = "", prior_R: np.ndarray | None = None,
               opts: EstimateOptions | None = None, estimate_offset: bool = True, far_spread_px: float = 0.5,
-              far_distance_mm: float = math.inf, fit_distortion: bool | None = None) -> Calibration:
+              far_distance_mm: float = math.inf, fit_distortion: bool | None = None,
+              fit_focal: bool | None = None) -> Calibration:
     """All three angles (and a constant disparity offset) from one or more captures of one phone.
 
     Near (orchard) captures constrain the two well-observed angles through the epipolar constraint. A far
     capture (every point beyond ~50 m, detected from the parallax unless `far` is set) constrains all of it:
     its ultra-wide points, rotated, must land on the main points up to one constant shift along the baseline
     (the offset; plus f*B/far_distance_mm when the scene's distance is known). All captures share one fit.
-    fit_distortion (default: when no capture carries a distortion) adds the ultra-wide's radial k1, k2.
+    fit_distortion (default: when no capture carries a distortion) adds the ultra-wide's radial k1, k2;
+    fit_focal (default: when a capture's intrinsics come from EXIF alone) the ultra-wide's focal scale.
     Raises UserError when no capture gives an estimate.
     """
     if not captures:
@@ -177,9 +197,11 @@ def calibrate(captures: Sequence[CalibrationCapture], phone: str = "", prior_R: 
     weak = weak_axis_name(baseline)
     if fit_distortion is None:
         fit_distortion = all(c.uw_distortion is None or not any(c.uw_distortion) for c in captures)
+    if fit_focal is None:
+        fit_focal = any(c.focal_from_exif for c in captures)
     fits, notes = [], []
     for cap in captures:
-        corr, est, far = _capture_fit(cap, prior, opts, far_spread_px, fit_distortion)
+        corr, est, far = _capture_fit(cap, prior, opts, far_spread_px, fit_distortion, fit_focal)
         if not est.ok:
             notes.append({"name": cap.name, "used": False, "reason": est.reason})
             continue
@@ -199,12 +221,15 @@ def calibrate(captures: Sequence[CalibrationCapture], phone: str = "", prior_R: 
     def split(extra: np.ndarray) -> tuple[float, np.ndarray | None]:
         return (float(extra[0]) if fit_offset else 0.0), (extra[n_off:n_off + n_dist] if fit_distortion else None)
 
+    def log_scale(extra: np.ndarray) -> float:  # the last extra parameter when fitted
+        return float(extra[-1]) if fit_focal else 0.0
+
     def per_capture(rot: np.ndarray, extra: np.ndarray, masks: list[np.ndarray] | None):
         """Residuals (px at the reference focal, so captures at different focals weigh alike) per capture."""
         offset_rad, kappa = split(extra)
         for k, (cap, corr, _, far) in enumerate(fits):
             sel = slice(None) if masks is None else masks[k]
-            v = corr.uw_rays(kappa)[sel]
+            v = corr.uw_rays(kappa, log_scale(extra))[sel]
             m = corr.m[sel]
             scale = ref_focal / corr.focal_px
             if far:
@@ -221,7 +246,7 @@ def calibrate(captures: Sequence[CalibrationCapture], phone: str = "", prior_R: 
             if far:
                 out.append(np.hypot(r[:, 0], r[:, 1]) < opts.threshold_px * mult)
             else:
-                out.append(epipolar_inliers(corr, rot, opts, kappa, opts.threshold_px * mult))
+                out.append(epipolar_inliers(corr, rot, opts, kappa, opts.threshold_px * mult, log_scale(extra)))
         return out
 
     # Start from the best-constrained single capture (a far one when there is one).
@@ -230,11 +255,12 @@ def calibrate(captures: Sequence[CalibrationCapture], phone: str = "", prior_R: 
     kappa0 = list(start[2].uw_distortion_android[:2]) if fit_distortion and start[2].uw_distortion_android \
         else [0.0, 0.0]
     kappa0 += [0.0, 0.0] if n_dist == 4 else []
-    extra = np.array(([0.0] if fit_offset else []) + (kappa0 if fit_distortion else []), float)
+    ls0 = [math.log(start[2].uw_focal_scale)] if fit_focal else []
+    extra = np.array(([0.0] if fit_offset else []) + (kappa0 if fit_distortion else []) + ls0, float)
     if any_far:
         # The epipolar fit of a far capture cannot see the weak angle; start it from the far points' median
         # shift along the baseline (the offset starts at zero).
-        rot = _align_far_shift(fits, rot, split(extra)[1])
+        rot = _align_far_shift(fits, rot, split(extra)[1], log_scale(extra))
     schedule = [3.0, 1.5, 1.0, 1.0, 1.0]
     masks = inlier_masks(rot, extra, schedule[0])
     res, jac = np.zeros(0), np.zeros((0, 3 + len(extra)))
@@ -257,6 +283,9 @@ def calibrate(captures: Sequence[CalibrationCapture], phone: str = "", prior_R: 
         cap_notes.append({"name": cap.name, "used": True, "far": far, "n_inliers": int(inl.sum()),
                           "n_matches": len(corr), "single_capture_angles_deg": [round(a, 5) for a in est.angles_deg]})
     dist = distortion_fields(fits[0][1], kappa) if kappa is not None else {}
+    if fit_focal:  # d(scale) = scale * d(log scale)
+        scale = math.exp(log_scale(extra))
+        dist |= {"uw_focal_scale": scale, "uw_focal_scale_sigma": scale * math.sqrt(max(cov[-1, -1], 0.0))}
     return Calibration(
         phone=phone, rotation_main_from_uw=total, angles_deg=euler_deg_from_rotation(total),
         sigma_deg=tuple(float(s) for s in sig), weak_axis=weak, disparity_offset_px=float(offset_rad * ref_focal),
@@ -264,16 +293,16 @@ def calibrate(captures: Sequence[CalibrationCapture], phone: str = "", prior_R: 
         offset_estimated=fit_offset, focal_px=ref_focal, baseline_mm=baseline, n_captures=len(fits),
         rms_px=float(np.sqrt(np.mean(res ** 2))) if len(res) else math.nan, captures=tuple(cap_notes + notes),
         date=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), source="calibrate",
-        uw_distortion_android=dist.get("uw_distortion_android"), uw_distortion_opencv=dist.get("uw_distortion_opencv"))
+        **dist)
 
 
-def _align_far_shift(fits: list, rot: np.ndarray, kappa: np.ndarray | None) -> np.ndarray:
+def _align_far_shift(fits: list, rot: np.ndarray, kappa: np.ndarray | None, log_scale: float = 0.0) -> np.ndarray:
     """Turn about the weak axis so the far captures' median along-baseline shift vanishes."""
     shifts, weights = [], []
     for _cap, corr, _est, far in fits:
         if not far:
             continue
-        v = corr.uw_rays(kappa)
+        v = corr.uw_rays(kappa, log_scale)
         t = transfer_residual_px(corr.m, v, rot, corr.b_hat, corr.focal_px, 0.0)
         bi = corr.b_hat[:2] / np.linalg.norm(corr.b_hat[:2])
         across = np.abs(sampson_px(corr.m, v, rot, corr.b_hat, corr.focal_px)) < 2 * EstimateOptions.threshold_px
@@ -297,7 +326,8 @@ def _align_far_shift(fits: list, rot: np.ndarray, kappa: np.ndarray | None) -> n
 def refine_per_pair(main_img: np.ndarray, main_intr: Intrinsics, uw_img: np.ndarray, uw_intr: Intrinsics,
                     baseline_mm: Sequence[float], calib: Calibration | None, prior_R: np.ndarray | None = None, *,
                     uw_distortion: Sequence[float] | None = None, main_distortion: Sequence[float] | None = None,
-                    fit_distortion: bool | None = None, opts: EstimateOptions | None = None) -> RotationEstimate:
+                    fit_distortion: bool | None = None, fit_focal: bool = False,
+                    opts: EstimateOptions | None = None) -> RotationEstimate:
     """Per-pair self-calibration on top of what is known.
 
     With a calibration (or, without one, a prior such as capture.json's rotation) the weak angle is kept
@@ -305,6 +335,8 @@ def refine_per_pair(main_img: np.ndarray, main_intr: Intrinsics, uw_img: np.ndar
     this pair alone (the weak one poorly, see the module docstring). `uw_distortion` (OpenCV order) is the
     ultra-wide's known distortion; without it the calibration's is used, and without that it is estimated
     (fit_distortion default) and returned in the estimate: warp with est.uw_distortion_opencv then.
+    fit_focal (for intrinsics from EXIF's 35 mm equivalents) also scales the ultra-wide's pixel focal:
+    multiply uw_intr's focal_px by est.uw_focal_scale before warping.
     """
     if calib is not None:
         prior, weak_sig = calib.rotation_main_from_uw, calib.sigma_deg[AXES.index(calib.weak_axis)]
@@ -317,7 +349,7 @@ def refine_per_pair(main_img: np.ndarray, main_intr: Intrinsics, uw_img: np.ndar
     return estimate_rotation(main_img, main_intr, uw_img, uw_intr, baseline_mm, prior,
                              main_distortion=main_distortion, uw_distortion=uw_distortion,
                              fix_weak=prior is not None, weak_sigma_deg=weak_sig, fit_distortion=fit_distortion,
-                             opts=opts)
+                             fit_focal=fit_focal, opts=opts)
 
 
 # --- calib.yaml ----------------------------------------------------------------------------------------
@@ -383,7 +415,18 @@ def load_calibration(path: str | Path) -> Calibration:
         offset_estimated=bool(raw.get("disparity_offset_estimated", False)), focal_px=num(raw, "focal_px"),
         baseline_mm=tuple(float(v) for v in base), n_captures=int(raw.get("n_captures", 0) or 0),
         rms_px=num(raw, "rms_px", optional=True), captures=tuple(raw.get("captures") or ()),
-        date=str(raw.get("date", "")), source=str(path), **_distortion_from_yaml(raw, path))
+        date=str(raw.get("date", "")), source=str(path), **_distortion_from_yaml(raw, path),
+        **_focal_from_yaml(raw, path))
+
+
+def _focal_from_yaml(raw: dict, path: Path) -> dict:
+    node = raw.get("ultrawide_focal_scale")
+    if node is None:
+        return {}
+    vals = [node.get(k) if isinstance(node, dict) else None for k in ("value", "sigma")]
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals) or not 0.5 < vals[0] < 2:
+        raise UserError(f"{path}: field 'ultrawide_focal_scale' must have a 'value' near 1 and a 'sigma'")
+    return {"uw_focal_scale": float(vals[0]), "uw_focal_scale_sigma": float(vals[1])}
 
 
 def _distortion_from_yaml(raw: dict, path: Path) -> dict:

@@ -22,6 +22,12 @@ Lens distortion. When the ultra-wide's distortion is unknown (no capture.json) i
 rotation: per pair the radial k1, k2 (their across-epipolar pattern is odd in the across coordinate, unlike
 any rotation's); from a far scene also the tangential p1, p2 (per pair, 2 p1 x y across the lines is exactly
 the weak angle's pattern, so they are left alone there).
+
+Focal ratio. Without a profile the pixel focals come from EXIF's 35 mm equivalents, whole millimetres, so
+the ultra-wide's focal relative to the main's (the VFSF) can be a few per cent off. With fit_focal the
+ultra-wide's focal scale is one more parameter (RANSAC and LM): a scale error moves points radially, and
+its x part (for vertically stacked modules) crosses the epipolar lines in proportion to x, a pattern no
+rotation makes (yaw shifts x by a constant, roll in proportion to y) and k1 only as x*r^2.
 """
 
 from __future__ import annotations
@@ -40,6 +46,13 @@ from applepheno.device.capture.camera2 import (
 )
 from applepheno.device.geometry import Intrinsics
 from applepheno.device.stereo import features
+from applepheno.device.stereo.least_squares import (  # noqa: F401 (so3_exp: calibration imports it from here)
+    covariance,
+    exp_batch,
+    levenberg_marquardt,
+    sigma_deg,
+    so3_exp,
+)
 
 AXES = ("x", "y", "z")
 AXIS_NAMES = {"x": "pitch", "y": "yaw", "z": "roll"}
@@ -59,6 +72,8 @@ class EstimateOptions:
     min_inlier_fraction: float = 0.2
     max_rotation_deg: float = 5.0  # from the prior: a module is never that far off; more means mismatched
     max_sigma_deg: float = 0.1  # a well-observed angle less certain than this is no estimate
+    max_focal_scale: float = 0.1  # |log| of the ultra-wide focal scale: 35 mm rounding is a few per cent at most
+    max_focal_sigma: float = 0.002  # a focal scale less certain than this (relative) is no estimate
     ransac_iters: int = 2000
     # Matches must lie in front of both cameras: parallax above -(tolerance), where the tolerance covers a
     # weak angle still wrong by up to about a degree, and below what the nearest plausible point gives.
@@ -89,6 +104,14 @@ class RotationEstimate:
     # and its OpenCV equivalent k1 k2 p1 p2 k3 for warp_ultrawide); None when it was given or not estimated.
     uw_distortion_android: tuple[float, ...] | None = None
     uw_distortion_opencv: tuple[float, ...] | None = None
+    # With fit_focal: the ultra-wide's true pixel focal over the one given (multiply its focal_px by this),
+    # and its 1-sigma; nan sigma where not estimated.
+    uw_focal_scale: float = 1.0
+    uw_focal_scale_sigma: float = math.nan
+
+    @property
+    def focal_estimated(self) -> bool:
+        return math.isfinite(self.uw_focal_scale_sigma)
 
     @property
     def weak_angle_deg(self) -> float:
@@ -103,28 +126,15 @@ class RotationEstimate:
             f"{a}({AXIS_NAMES[a]})={v:+.4f}+-{s:.4f}{' weak' if a == self.weak_axis else ''}"
             for a, v, s in zip(AXES, self.angles_deg, self.sigma_deg))
         head = "ok" if self.ok else f"refused: {self.reason}"
-        return (f"{head}; {ang} deg; inliers {self.n_inliers}/{self.n_matches}, rms {self.rms_px:.3f} px "
+        if self.focal_estimated:
+            ang += f" deg; uw focal x{self.uw_focal_scale:.5f}+-{self.uw_focal_scale_sigma:.5f}"
+        else:
+            ang += " deg"
+        return (f"{head}; {ang}; inliers {self.n_inliers}/{self.n_matches}, rms {self.rms_px:.3f} px "
                 f"at f={self.focal_px:.0f} px")
 
 
 # --- rotations ---------------------------------------------------------------------------------------
-
-def _exp_batch(w: np.ndarray) -> np.ndarray:
-    """Rodrigues for a batch of rotation vectors (H, 3) -> (H, 3, 3)."""
-    w = np.atleast_2d(w)
-    th = np.linalg.norm(w, axis=1)
-    safe = np.where(th < 1e-12, 1.0, th)
-    k = w / safe[:, None]
-    kx = np.zeros((len(w), 3, 3))
-    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    kx[:, 1, 0], kx[:, 2, 0], kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
-    s, c = np.sin(th)[:, None, None], (1 - np.cos(th))[:, None, None]
-    return np.eye(3)[None] + s * kx + c * (kx @ kx)
-
-
-def so3_exp(w: np.ndarray) -> np.ndarray:
-    return _exp_batch(np.asarray(w, float).reshape(1, 3))[0]
-
 
 def rotation_angle_deg(r: np.ndarray) -> float:
     """Angle of a rotation matrix (e.g. of R_a^T R_b, the disagreement of two estimates)."""
@@ -194,6 +204,8 @@ class Correspondences:
     # Normalised coordinates of the matches in the ultra-wide photo as taken (distortion not removed), when
     # its distortion is unknown (None when it was given and removed by the resampling).
     q_distorted: np.ndarray | None = None
+    # Normalised ultra-wide coordinates as given (prior rotation undone; distortion removed when it was known).
+    q_uw: np.ndarray | None = None
 
     @property
     def focal_px(self) -> float:
@@ -202,14 +214,23 @@ class Correspondences:
     def __len__(self) -> int:
         return len(self.m)
 
-    def uw_rays(self, kappa: Sequence[float] | None = None) -> np.ndarray:
+    def uw_rays(self, kappa: Sequence[float] | None = None, log_focal_scale: float = 0.0) -> np.ndarray:
         """v for a distortion of the ultra-wide (Android model, distorted -> ideal): kappa = (k1, k2) radial,
-        or (k1, k2, p1, p2) with the tangential pair."""
-        if kappa is None or self.q_distorted is None or not np.any(kappa):
+        or (k1, k2, p1, p2) with the tangential pair; and for its focal scaled by exp(log_focal_scale)."""
+        has_kappa = kappa is not None and self.q_distorted is not None and np.any(kappa)
+        if not has_kappa and log_focal_scale == 0.0:
             return self.v
-        q = android_undistort_points(self.q_distorted, _android5(kappa))
-        v = np.column_stack([q, np.ones(len(q))]) @ self.prior_R.T
-        return v / v[:, 2:3]
+        q = self.q_distorted if self.q_distorted is not None else self.q_uw
+        q = q * math.exp(-log_focal_scale)  # a longer focal puts a pixel's ray nearer the axis
+        if has_kappa:
+            q = android_undistort_points(q, _android5(kappa))
+        return _prior_rays(q, self.prior_R)
+
+
+def _prior_rays(q: np.ndarray, prior: np.ndarray) -> np.ndarray:
+    """Normalised ultra-wide coordinates (..., 2) -> prior-rotated rays with z = 1."""
+    v = np.concatenate([q, np.ones(q.shape[:-1] + (1,))], axis=-1) @ prior.T
+    return v / v[..., 2:3]
 
 
 def correspondences(main_img: np.ndarray, main_intr: Intrinsics, uw_img: np.ndarray, uw_intr: Intrinsics,
@@ -229,12 +250,11 @@ def correspondences(main_img: np.ndarray, main_intr: Intrinsics, uw_img: np.ndar
 
     b = np.asarray(baseline_mm, float)
     v = rays(mt.pts_b)
-    q_d = None
-    if uw_distortion is None or not np.any(uw_distortion):
-        q = v @ prior  # undo the prior rotation: R_prior^T v
-        q_d = q[:, :2] / q[:, 2:3]
+    q = v @ prior  # undo the prior rotation: R_prior^T v
+    q = q[:, :2] / q[:, 2:3]
+    q_d = q if uw_distortion is None or not np.any(uw_distortion) else None
     return Correspondences(rays(mt.pts_a), v, mt.pts_a, mt.pts_b, cam, prior, b / np.linalg.norm(b),
-                           (mt.n_keypoints_a, mt.n_keypoints_b), mt.detector, float(np.linalg.norm(b)), q_d)
+                           (mt.n_keypoints_a, mt.n_keypoints_b), mt.detector, float(np.linalg.norm(b)), q_d, q)
 
 
 # --- epipolar residuals --------------------------------------------------------------------------------
@@ -247,7 +267,7 @@ def sampson_px(m: np.ndarray, v: np.ndarray, rot: np.ndarray, b_hat: np.ndarray,
     rot = np.asarray(rot, float)
     batch = rot.ndim == 3
     rb = rot if batch else rot[None]
-    vr = np.einsum("hij,nj->hni", rb, v)  # R v
+    vr = np.einsum("hij,hnj->hni" if v.ndim == 3 else "hij,nj->hni", rb, v)  # R v (v may be per hypothesis)
     bv = np.cross(b_hat, vr)  # E v
     e = np.einsum("ni,hni->hn", m, bv)
     etm = np.einsum("hji,nj->hni", rb, np.cross(m, b_hat))  # E^T m = R^T (m x b)
@@ -280,42 +300,61 @@ def transfer_residual_px(m: np.ndarray, v: np.ndarray, rot: np.ndarray, b_hat: n
 
 def _ransac(m: np.ndarray, v: np.ndarray, b_hat: np.ndarray, focal_px: float, threshold_px: float,
             iters: int, rng: np.random.Generator, basis: np.ndarray,
-            disparity_range_px: tuple[float, float] = (-math.inf, math.inf)) -> np.ndarray:
-    """Best rotation (near the identity: v is already prior-rotated) by MSAC over 3-point samples.
+            disparity_range_px: tuple[float, float] = (-math.inf, math.inf),
+            q: np.ndarray | None = None, prior: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Best rotation (near the identity: v is already prior-rotated) by MSAC over 3-point samples, and
+    with q (the ultra-wide's normalised coordinates, v = prior-rotated q) the log of its focal scale too,
+    from 4-point samples.
 
     A match counts as an inlier only when it is near its epipolar line and its parallax is in range (in
     front of both cameras), so a hypothesis whose weak angle ran away cannot win on the epipolar fit alone.
     """
-    n = len(m)
+    n, fit_scale = len(m), q is not None
+    n_par = basis.shape[1] + fit_scale
+    size = max(3, n_par)
     mu = m / np.linalg.norm(m, axis=1, keepdims=True)
     d_lo, d_hi = disparity_range_px
     mb = np.cross(m, b_hat)
     bv0 = np.cross(b_hat, v)
     den = np.sqrt(bv0[:, 0] ** 2 + bv0[:, 1] ** 2 + mb[:, 0] ** 2 + mb[:, 1] ** 2)
-    best_r, best_cost, done, chunk = np.eye(3), math.inf, 0, 200
+    best_r, best_ls, best_cost, done, chunk = np.eye(3), 0.0, math.inf, 0, 200
     thr2 = threshold_px ** 2
     # A small ridge keeps the weak angle of a 3-point solve from running away (it barely moves residuals).
-    ridge = 1e-2 * np.eye(basis.shape[1])
+    ridge = 1e-2 * np.eye(n_par)
+
+    def sample_e(rh: np.ndarray, vs: np.ndarray, ms: np.ndarray, ws: np.ndarray) -> np.ndarray:
+        return np.einsum("hsi,hsi->hs", ms, np.cross(b_hat, np.einsum("hij,hsj->hsi", rh, vs))) * ws
+
     while done < iters:
-        idx = rng.integers(0, n, size=(chunk, 3))
-        idx = idx[(idx[:, 0] != idx[:, 1]) & (idx[:, 0] != idx[:, 2]) & (idx[:, 1] != idx[:, 2])]
+        idx = rng.integers(0, n, size=(chunk, size))
+        idx = idx[np.all(np.diff(np.sort(idx, axis=1), axis=1) > 0, axis=1)]
         h = len(idx)
-        rh = np.repeat(np.eye(3)[None], h, axis=0)
+        rh, ls = np.repeat(np.eye(3)[None], h, axis=0), np.zeros(h)
         ms, vs, mbs, ws = m[idx], v[idx], mb[idx], 1.0 / den[idx]
         for _ in range(3):  # Gauss-Newton on the sample: e(exp(w) R) ~ e0 + a . w
+            if fit_scale:
+                vs = _prior_rays(q[idx] * np.exp(-ls)[:, None, None], prior)
             vr = np.einsum("hij,hsj->hsi", rh, vs)
             e0 = np.einsum("hsi,hsi->hs", ms, np.cross(b_hat, vr)) * ws
             a = -np.cross(mbs, vr) * ws[..., None]
             a = a @ basis
+            if fit_scale:  # d e / d log-scale, by central difference
+                dq = 1e-5
+                ep = sample_e(rh, _prior_rays(q[idx] * np.exp(-ls - dq)[:, None, None], prior), ms, ws)
+                em = sample_e(rh, _prior_rays(q[idx] * np.exp(-ls + dq)[:, None, None], prior), ms, ws)
+                a = np.concatenate([a, ((ep - em) / (2 * dq))[..., None]], axis=2)
             ata = np.einsum("hsi,hsj->hij", a, a) + ridge
             atb = np.einsum("hsi,hs->hi", a, e0)
             try:
                 step = -np.linalg.solve(ata, atb[..., None])[..., 0]
             except np.linalg.LinAlgError:
-                step = np.zeros((h, basis.shape[1]))
-            rh = _exp_batch(step @ basis.T) @ rh
-        s = sampson_px(m, v, rh, b_hat, focal_px)
-        r = np.einsum("hij,nj->hni", rh, v)
+                step = np.zeros((h, n_par))
+            rh = exp_batch(step[:, :basis.shape[1]] @ basis.T) @ rh
+            if fit_scale:
+                ls = ls + step[:, -1]
+        vh = _prior_rays(q[None] * np.exp(-ls)[:, None, None], prior) if fit_scale else v
+        s = sampson_px(m, vh, rh, b_hat, focal_px)
+        r = np.einsum("hij,hnj->hni" if vh.ndim == 3 else "hij,nj->hni", rh, vh)
         r /= np.linalg.norm(r, axis=2, keepdims=True)
         br = np.cross(b_hat, r)
         d = focal_px * np.einsum("hni,hni->hn", br, np.cross(mu[None], r)) / np.maximum(
@@ -324,52 +363,14 @@ def _ransac(m: np.ndarray, v: np.ndarray, b_hat: np.ndarray, focal_px: float, th
         cost = np.minimum(s2, thr2).sum(axis=1)
         k = int(np.argmin(cost))
         if cost[k] < best_cost:
-            best_cost, best_r = float(cost[k]), rh[k]
+            best_cost, best_r, best_ls = float(cost[k]), rh[k], float(ls[k])
             frac = float(np.mean(s2[k] < thr2))
             # Stop once a sample of three inliers has been drawn with 99.9 % confidence.
             if frac > 0:
-                need = math.log(1e-3) / math.log(max(1e-12, 1 - min(frac, 0.999) ** 3))
+                need = math.log(1e-3) / math.log(max(1e-12, 1 - min(frac, 0.999) ** size))
                 iters = min(iters, max(200, int(need)))
         done += chunk
-    return best_r
-
-
-def levenberg_marquardt(residual, rot0: np.ndarray, basis: np.ndarray, extra0: Sequence[float] = (), iters: int = 30,
-        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Levenberg-Marquardt over rotations exp(basis @ a) @ rot0 and extra parameters (offset, distortion).
-
-    residual(rot, extra) -> residual vector (px). Returns R, extra, residuals, Jacobian (px/rad, px/unit).
-    """
-    n_rot, h = basis.shape[1], 1e-6
-    rot, extra, lam = rot0, np.asarray(extra0, float).copy(), 1e-3
-
-    def jacobian(rot: np.ndarray, extra: np.ndarray) -> np.ndarray:
-        cols = [(residual(so3_exp(h * basis[:, j]) @ rot, extra) - residual(so3_exp(-h * basis[:, j]) @ rot, extra))
-                / (2 * h) for j in range(n_rot)]
-        for j in range(len(extra)):
-            e = np.zeros(len(extra))
-            e[j] = h
-            cols.append((residual(rot, extra + e) - residual(rot, extra - e)) / (2 * h))
-        return np.column_stack(cols)
-
-    r = residual(rot, extra)
-    cost = float(r @ r)
-    for _ in range(iters):
-        jac = jacobian(rot, extra)
-        a, g = jac.T @ jac, jac.T @ r
-        improved = False
-        for _ in range(10):
-            step = -np.linalg.solve(a + lam * np.diag(np.diag(a) + 1e-12), g)
-            cand_rot, cand_extra = so3_exp(basis @ step[:n_rot]) @ rot, extra + step[n_rot:]
-            rc = residual(cand_rot, cand_extra)
-            cc = float(rc @ rc)
-            if cc <= cost:
-                rot, extra, r, cost, lam, improved = cand_rot, cand_extra, rc, cc, max(lam / 3, 1e-9), True
-                break
-            lam *= 4
-        if not improved or np.linalg.norm(step) < 1e-11:
-            break
-    return rot, extra, r, jacobian(rot, extra)
+    return best_r, best_ls
 
 
 def _basis(baseline_mm: Sequence[float], fix_weak: bool) -> np.ndarray:
@@ -379,18 +380,6 @@ def _basis(baseline_mm: Sequence[float], fix_weak: bool) -> np.ndarray:
     # Two unit vectors orthogonal to the weak axis span the well-observed rotations.
     u, _, _ = np.linalg.svd(np.eye(3) - np.outer(w, w))
     return u[:, :2]
-
-
-def covariance(jac: np.ndarray, res: np.ndarray) -> np.ndarray:
-    dof = max(1, len(res) - jac.shape[1])
-    return float(res @ res) / dof * np.linalg.pinv(jac.T @ jac)
-
-
-def sigma_deg(cov: np.ndarray, basis: np.ndarray) -> np.ndarray:
-    """1-sigma of the rotation about x, y, z from the rotation block of a parameter covariance."""
-    k = basis.shape[1]
-    cov3 = basis @ cov[:k, :k] @ basis.T
-    return np.degrees(np.sqrt(np.maximum(np.diag(cov3), 0.0)))
 
 
 def _refused(reason: str, weak: str, corr: Correspondences | None = None, n_inliers: int = 0,
@@ -412,10 +401,11 @@ def disparity_range_px(corr: Correspondences, opts: EstimateOptions) -> tuple[fl
 
 
 def epipolar_inliers(corr: Correspondences, rot: np.ndarray, opts: EstimateOptions,
-                     kappa: Sequence[float] | None = None, threshold_px: float | None = None) -> np.ndarray:
+                     kappa: Sequence[float] | None = None, threshold_px: float | None = None,
+                     log_focal_scale: float = 0.0) -> np.ndarray:
     """Matches close to their epipolar lines whose parallax puts them in front of both cameras."""
     f = corr.focal_px
-    v = corr.uw_rays(kappa)
+    v = corr.uw_rays(kappa, log_focal_scale)
     thr = opts.threshold_px if threshold_px is None else threshold_px
     ok = np.abs(sampson_px(corr.m, v, rot, corr.b_hat, f)) < thr
     d = signed_disparity_px(corr.m, v, rot, corr.b_hat, f)
@@ -427,6 +417,7 @@ def epipolar_inliers(corr: Correspondences, rot: np.ndarray, opts: EstimateOptio
 class _Fit:
     rot: np.ndarray  # residual rotation, applied to corr.v
     kappa: np.ndarray  # estimated (k1, k2) of the ultra-wide, or empty
+    log_focal_scale: float  # estimated log of the ultra-wide's focal scale, 0 when not fitted
     inliers: np.ndarray
     res: np.ndarray
     jac: np.ndarray
@@ -434,41 +425,53 @@ class _Fit:
     n_ransac_inliers: int
 
 
-def _fit_epipolar(corr: Correspondences, opts: EstimateOptions, fix_weak: bool, fit_distortion: bool) -> _Fit:
-    """RANSAC on the rotation alone, then LM on rotation (+ radial distortion) with inliers re-selected.
+def _fit_epipolar(corr: Correspondences, opts: EstimateOptions, fix_weak: bool, fit_distortion: bool,
+                  fit_focal: bool = False) -> _Fit:
+    """RANSAC on the rotation (+ focal scale), then LM on rotation (+ radial distortion, + focal scale) with
+    inliers re-selected. The LM's extra parameters are [k1, k2] (fit_distortion) then [log focal scale].
 
-    An unknown distortion moves points by several px near the corners, so the first inlier sets are taken
-    with a wider threshold that narrows as the model improves.
+    An unknown distortion moves points by several px near the corners, and an unknown focal ratio by up to
+    tens of px at the edges, so the first inlier sets are taken with a wider threshold that narrows as the
+    model improves.
     """
     basis = _basis(corr.b_hat, fix_weak)
     rng = np.random.default_rng(opts.seed)
     f = corr.focal_px
-    schedule = [4.0, 2.0, 1.0, 1.0, 1.0] if fit_distortion else [1.0, 1.0, 1.0]
+    nk = 2 if fit_distortion else 0
+    schedule = [4.0, 2.0, 1.0, 1.0, 1.0] if fit_distortion or fit_focal else [1.0, 1.0, 1.0]
     thr0 = opts.threshold_px * schedule[0]
-    rot = _ransac(corr.m, corr.v, corr.b_hat, f, thr0, opts.ransac_iters, rng, basis, disparity_range_px(corr, opts))
-    kappa = np.zeros(2 if fit_distortion else 0)
-    inl = epipolar_inliers(corr, rot, opts, kappa, thr0)
-    n_ransac = int(inl.sum())
-    res, jac = np.zeros(0), np.zeros((0, basis.shape[1] + len(kappa)))
-    for k, mult in enumerate(schedule):
-        if inl.sum() < basis.shape[1] + len(kappa) + 2:
-            break
-        def residual(r: np.ndarray, extra: np.ndarray, inl=inl) -> np.ndarray:
-            return sampson_px(corr.m[inl], corr.uw_rays(extra)[inl], r, corr.b_hat, f)
+    q = corr.q_distorted if corr.q_distorted is not None else corr.q_uw
+    rot, ls = _ransac(corr.m, corr.v, corr.b_hat, f, thr0, opts.ransac_iters, rng, basis,
+                      disparity_range_px(corr, opts), q if fit_focal else None, corr.prior_R)
+    extra = np.array([0.0] * nk + ([ls] if fit_focal else []))
 
-        rot, kappa, res, jac = levenberg_marquardt(residual, rot, basis, kappa)
+    def split(e: np.ndarray) -> tuple[np.ndarray, float]:
+        return e[:nk], (float(e[nk]) if fit_focal else 0.0)
+
+    def inliers(r: np.ndarray, e: np.ndarray, thr: float) -> np.ndarray:
+        return epipolar_inliers(corr, r, opts, split(e)[0], thr, split(e)[1])
+
+    inl = inliers(rot, extra, thr0)
+    n_ransac = int(inl.sum())
+    res, jac = np.zeros(0), np.zeros((0, basis.shape[1] + len(extra)))
+    need = basis.shape[1] + len(extra) + 2
+    for k, mult in enumerate(schedule + [None]):
+        if inl.sum() < need or (mult is None and len(res) == inl.sum()):
+            break
+        # (mult None: the schedule ran out while the inliers still changed, a last fit on the last set)
+        def residual(r: np.ndarray, e: np.ndarray, inl=inl) -> np.ndarray:
+            return sampson_px(corr.m[inl], corr.uw_rays(*split(e))[inl], r, corr.b_hat, f)
+
+        rot, extra, res, jac = levenberg_marquardt(residual, rot, basis, extra)
+        if mult is None:
+            break
         nxt = schedule[min(k + 1, len(schedule) - 1)]
-        new = epipolar_inliers(corr, rot, opts, kappa, opts.threshold_px * nxt)
+        new = inliers(rot, extra, opts.threshold_px * nxt)
         if np.array_equal(new, inl) and mult == 1.0:
             break
         inl = new
-    if len(res) != inl.sum() and inl.sum() >= basis.shape[1] + len(kappa) + 2:
-        # The schedule ran out while the inliers still changed: a last fit on the last set.
-        def residual_last(r: np.ndarray, extra: np.ndarray) -> np.ndarray:
-            return sampson_px(corr.m[inl], corr.uw_rays(extra)[inl], r, corr.b_hat, f)
-
-        rot, kappa, res, jac = levenberg_marquardt(residual_last, rot, basis, kappa)
-    return _Fit(rot, kappa, inl, res, jac, basis, n_ransac)
+    kappa, ls = split(extra)
+    return _Fit(rot, kappa, ls, inl, res, jac, basis, n_ransac)
 
 
 def _android5(kappa: Sequence[float]) -> tuple[float, float, float, float, float]:
@@ -486,7 +489,7 @@ def distortion_fields(corr: Correspondences, kappa: np.ndarray) -> dict:
 
 def estimate_from_correspondences(corr: Correspondences, opts: EstimateOptions | None = None,
                                   fix_weak: bool = False, weak_sigma_deg: float = math.nan,
-                                  fit_distortion: bool = False) -> RotationEstimate:
+                                  fit_distortion: bool = False, fit_focal: bool = False) -> RotationEstimate:
     opts = opts or EstimateOptions()
     weak = weak_axis_name(corr.b_hat)
     prior = corr.prior_R
@@ -499,7 +502,7 @@ def estimate_from_correspondences(corr: Correspondences, opts: EstimateOptions |
                         f"(need {opts.min_matches}): too little distinctive texture, or not the same scene",
                         weak, corr, prior=prior)
     fit_distortion = fit_distortion and corr.q_distorted is not None
-    fit = _fit_epipolar(corr, opts, fix_weak, fit_distortion)
+    fit = _fit_epipolar(corr, opts, fix_weak, fit_distortion, fit_focal)
     n_in = int(fit.inliers.sum())
     rot = fit.rot @ prior
     frac = n_in / len(corr)
@@ -511,16 +514,21 @@ def estimate_from_correspondences(corr: Correspondences, opts: EstimateOptions |
     if n_in < opts.min_inliers or len(fit.res) != n_in:
         return _refused(f"mismatched pair: only {n_in} of {len(corr)} feature matches fit one relative rotation "
                         f"(need {opts.min_inliers}): not the same scene?", weak, corr, n_in, prior)
-    sig = sigma_deg(covariance(fit.jac, fit.res), fit.basis)
+    cov = covariance(fit.jac, fit.res)
+    sig = sigma_deg(cov, fit.basis)
     if fix_weak:
         sig[AXES.index(weak)] = weak_sigma_deg
-    v = corr.uw_rays(fit.kappa)
+    focal = {}
+    if fit_focal:  # the last extra parameter; d(scale) = scale * d(log scale)
+        scale = math.exp(fit.log_focal_scale)
+        focal = {"uw_focal_scale": scale, "uw_focal_scale_sigma": scale * math.sqrt(max(cov[-1, -1], 0.0))}
+    v = corr.uw_rays(fit.kappa, fit.log_focal_scale)
     disp = signed_disparity_px(corr.m[fit.inliers], v[fit.inliers], fit.rot, corr.b_hat, f)
     est = RotationEstimate(
         rot, euler_deg_from_rotation(rot), tuple(float(s) for s in sig), n_in,
         float(np.sqrt(np.mean(fit.res ** 2))), True, None, weak, fix_weak, len(corr), corr.n_keypoints, f,
         tuple(float(d) for d in np.percentile(disp, [10, 50, 90])), corr.detector,
-        **distortion_fields(corr, fit.kappa))
+        **distortion_fields(corr, fit.kappa), **focal)
     turn = rotation_angle_deg(fit.rot)
     strong = [s for a, s in zip(AXES, sig) if a != weak]
     if frac < opts.min_inlier_fraction:
@@ -532,6 +540,13 @@ def estimate_from_correspondences(corr: Correspondences, opts: EstimateOptions |
     if max(strong) > opts.max_sigma_deg:
         return replace(est, ok=False, reason=f"rotation poorly constrained (sigma {max(strong):.3f} degree); "
                        "the matched features cover too little of the image")
+    if fit_focal and abs(fit.log_focal_scale) > opts.max_focal_scale:
+        return replace(est, ok=False, reason=f"implausible focal ratio: the matches put the ultra-wide's focal "
+                       f"{100 * (est.uw_focal_scale - 1):+.1f}% from the one given (35 mm rounding is a few %)")
+    if fit_focal and est.uw_focal_scale_sigma > opts.max_focal_sigma:
+        sig_pct = 100 * est.uw_focal_scale_sigma
+        return replace(est, ok=False, reason=f"focal ratio poorly constrained (sigma {sig_pct:.2f}%); the matched "
+                       "features cover too little of the image's width")
     return est
 
 
@@ -539,16 +554,17 @@ def estimate_rotation(main_img: np.ndarray, main_intr: Intrinsics, uw_img: np.nd
                       baseline_mm: Sequence[float], prior_R: np.ndarray | None = None, *,
                       main_distortion: Sequence[float] | None = None, uw_distortion: Sequence[float] | None = None,
                       fix_weak: bool = False, weak_sigma_deg: float = math.nan, fit_distortion: bool = False,
-                      opts: EstimateOptions | None = None) -> RotationEstimate:
+                      fit_focal: bool = False, opts: EstimateOptions | None = None) -> RotationEstimate:
     """Relative rotation R_main_from_uw of a pair from feature matches, the baseline and intrinsics known.
 
     Images are BGR or grey at any resolution, with the intrinsics of exactly those images; distortion in
     OpenCV's order (k1 k2 p1 p2 k3). With fix_weak the weak angle stays at the prior's value. With
     fit_distortion (and no uw_distortion given) the ultra-wide's radial distortion k1, k2 is estimated too:
     it moves points across the epipolar lines in a pattern (odd in the across coordinate) no rotation makes.
+    With fit_focal the ultra-wide's pixel focal is scaled too (est.uw_focal_scale, for EXIF-only intrinsics).
     A pair that cannot give an estimate comes back with ok=False and a reason (never an exception).
     """
     opts = opts or EstimateOptions()
     corr = correspondences(main_img, main_intr, uw_img, uw_intr, baseline_mm, prior_R, main_distortion,
                            uw_distortion, opts)
-    return estimate_from_correspondences(corr, opts, fix_weak, weak_sigma_deg, fit_distortion)
+    return estimate_from_correspondences(corr, opts, fix_weak, weak_sigma_deg, fit_distortion, fit_focal)
