@@ -68,5 +68,8 @@ def run(args: argparse.Namespace) -> int:
               f"at {calib.focal_px:.1f} px focal")
     else:
         print("disparity offset: not estimated (no far-scene capture); the weak angle is poorly observed")
+    if calib.focal_estimated:  # no profile: the focal ratio EXIF's whole-mm 35 mm values left uncertain
+        print(f"ultra-wide focal scale: {calib.uw_focal_scale:.6f} +- {calib.uw_focal_scale_sigma:.6f} "
+              "(times the focal from FocalLengthIn35mmFilm)")
     print(f"residual rms {calib.rms_px:.3f} px; wrote {path}")
     return 0
