@@ -10,7 +10,7 @@ import numpy as np
 
 from applepheno.sim import textures as tx
 from applepheno.sim.cameras import ViewCamera
-from applepheno.sim.scene import ROW_SPACING_MM, Scene
+from applepheno.sim.scene import Scene
 from applepheno.sim.shading import (
     FAR_MM,
     STRIP_ROWS,
@@ -19,6 +19,7 @@ from applepheno.sim.shading import (
     _ray_grid,
     lambert,
 )
+from applepheno.sim.styles import DEFAULT, Style
 
 
 def background_step(cam: ViewCamera) -> int:
@@ -66,7 +67,7 @@ def render_background(scene: Scene, cam: ViewCamera, frame: Frame) -> None:
             continue
         geo = _upsample(geo_c, step, w, (y0, y1))
         gx, gz, wgt = geo[..., 0], geo[..., 1], geo[..., 2]
-        gain = _ground_fine(gx, gz, frame.depth[y0:y1] / cam.focal_px, wgt)
+        gain = _ground_fine(gx, gz, frame.depth[y0:y1] / cam.focal_px, wgt, scene.style)
         frame.rgb[y0:y1] = cv2.multiply(frame.rgb[y0:y1], cv2.merge([gain, gain, gain]), dtype=cv2.CV_8U)
 
 
@@ -82,6 +83,8 @@ def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_dep
     shadow_map, shadow_geo = _shadow_map(scene)
     tint = np.asarray(lt.tint, np.float32) * 255.0
     ts = scene.texel_scale
+    st = scene.style
+    var = st.texture_variant
     for y0 in range(0, cam.height_px, STRIP_ROWS):
         y1 = min(cam.height_px, y0 + STRIP_ROWS)
         xs, ys = _ray_grid(cam, 0, w, y0, y1)
@@ -98,7 +101,7 @@ def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_dep
             rgb[..., k] = lt.sky_horizon[k] + (lt.sky_top[k] - lt.sky_horizon[k]) * g
         if lt.cloud_cover > 0 and (dy < 0).any():
             inv = 1e6 / np.maximum(-dy, 0.02)
-            c = tx.sample("clouds", dx * inv, dz * inv, texel_mm=2.5e5)
+            c = tx.sample("clouds", dx * inv, dz * inv, texel_mm=2.5e5, variant=var)
             dens = np.clip((c + 1.6 * lt.cloud_cover - 1.0) * 0.8, 0.0, 1.0) * (dy < 0)
             shade = (0.93 if lt.sunny else 0.8) - 0.12 * np.clip(c, 0, 2)
             for k in range(3):
@@ -109,8 +112,8 @@ def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_dep
         hx = cx + th * dx
         hh = gy - (cy + th * dy)  # height above ground
         # Its top: one bump per far tree crown plus irregular foliage.
-        wave = scene.hedge_top_mm * (0.9 + 0.1 * np.abs(np.cos(hx * (math.pi / (1500.0 * ts))))) \
-            + 120.0 * ts * tx.sample("hills", hx, np.zeros_like(hx), texel_mm=3.0 * ts)
+        wave = scene.hedge_top_mm * (0.9 + 0.1 * np.abs(np.cos(hx * (math.pi / (st.hedge_crown_mm * ts))))) \
+            + 120.0 * ts * tx.sample("hills", hx, np.zeros_like(hx), texel_mm=3.0 * ts, variant=var)
         hedge = (dz > 1e-6) & (hh >= 0) & (hh < wave)
 
         # Ground plane Y = gy, textured in ground coordinates (x along the row, z across).
@@ -119,8 +122,8 @@ def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_dep
         hedge &= ~ground
 
         if hedge.any():
-            f = tx.sample("foliage", hx, hh, texel_mm=9.0 * ts)
-            f2 = tx.sample("speckle", hx, hh, texel_mm=6.0 * ts)
+            f = tx.sample("foliage", hx, hh, texel_mm=st.hedge_texel_mm * ts, variant=var)
+            f2 = tx.sample("speckle", hx, hh, texel_mm=6.0 * ts, variant=var)
             if scene.landscape:
                 # Fields, woods and rocks on a far slope: more contrast, and tiles mixed at incommensurate
                 # scales so no pattern repeats within the view (repeats defeat feature matching).
@@ -134,11 +137,12 @@ def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_dep
                     np.copyto(rgb[..., k], 0.85 * col + 0.15 * lt.sky_horizon[k], where=hedge)
             else:
                 low = np.clip(1.0 - hh / (700.0 * ts), 0.0, 1.0)  # trunks and shade at the bottom of far rows
-                v = (0.55 + 0.16 * f + 0.1 * f2) * (1.0 - 0.45 * low) * (0.55 + 0.45 * ground_light)
-                base = np.array([0.17, 0.29, 0.10], np.float32)
+                v = (0.55 + 0.16 * f + 0.1 * f2) * (1.0 - st.hedge_shade_low * low) * (0.55 + 0.45 * ground_light)
+                base = np.array(st.hedge_rgb, np.float32)
                 haze = np.array(lt.sky_horizon, np.float32)
+                keep, mix = st.hedge_mix  # aerial perspective: the far rows take on the horizon's colour
                 for k in range(3):
-                    np.copyto(rgb[..., k], 0.85 * base[k] * v + 0.15 * haze[k], where=hedge)
+                    np.copyto(rgb[..., k], keep * base[k] * v + mix * haze[k], where=hedge)
             np.copyto(depth, th, where=hedge)
 
         if ground.any():
@@ -147,7 +151,7 @@ def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_dep
             footprint = tg / cam.focal_px
             col = _ground_color(scene, gx, gz, footprint, shadow_map, shadow_geo)
             if fine:
-                col *= _ground_fine(gx, gz, footprint)[..., None]
+                col *= _ground_fine(gx, gz, footprint, style=st)[..., None]
             col *= ground_light
             for k in range(3):
                 np.copyto(rgb[..., k], col[..., k], where=ground)
@@ -164,14 +168,16 @@ def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_dep
 
 
 def _ground_fine(gx: np.ndarray, gz: np.ndarray, footprint_mm: np.ndarray,
-                 weight: np.ndarray | None = None) -> np.ndarray:
+                 weight: np.ndarray | None = None, style: Style = DEFAULT) -> np.ndarray:
     """Fine ground texture (grass blades, soil grain, pebbles) as a brightness gain; it fades where a pixel
     covers several texels, so far ground does not sparkle. `weight` (0..1) scales it (ground pixels)."""
-    n = tx.sample(("grass_blades", "soil", "speckle"), gx, gz, texel_mm=1.2)
-    fade = np.minimum(np.float32(3.6) / np.maximum(footprint_mm, np.float32(1e-3)), np.float32(1.0))
+    texel = style.ground_texel_mm
+    n = tx.sample(("grass_blades", "soil", "speckle"), gx, gz, texel_mm=texel, variant=style.texture_variant)
+    fade = np.minimum(np.float32(style.ground_fade_mm) / np.maximum(footprint_mm, np.float32(1e-3)), np.float32(1.0))
     if weight is not None:
         fade *= weight
-    detail = 0.28 * n[..., 0] + 0.1 * n[..., 1] + 0.45 * np.clip(n[..., 2] - 1.8, 0.0, 1.0)
+    blades, grain, pebbles = style.ground_detail
+    detail = blades * n[..., 0] + grain * n[..., 1] + pebbles * np.clip(n[..., 2] - 1.8, 0.0, 1.0)
     return 1.0 + fade * detail
 
 
@@ -206,22 +212,25 @@ def _ground_color(scene: Scene, gx: np.ndarray, gz: np.ndarray, footprint_mm: np
                   shadow_map: np.ndarray, geo: tuple[float, float, float]) -> np.ndarray:
     """Grass in the alleys, a bare soil strip under each row, tree shadows; (..., 3) float32."""
     # Distance across the row to the nearest row line.
+    st = scene.style
+    var = st.texture_variant
     rel = gz - scene.row_z_mm
-    across = np.abs(rel - ROW_SPACING_MM * np.round(rel / ROW_SPACING_MM))
+    row = st.row_spacing_mm
+    across = np.abs(rel - row * np.round(rel / row))
     ts = scene.texel_scale
-    edge = tx.sample("grass", gx, gz, texel_mm=30.0 * ts)
+    edge = tx.sample("grass", gx, gz, texel_mm=30.0 * ts, variant=var)
     soil_w = np.clip((scene.soil_half_width_mm + 120.0 * edge - across) / 120.0, 0.0, 1.0)
-    patch = tx.sample("grass", gx, gz, texel_mm=6.0 * ts)
-    soil_n = tx.sample("soil", gx, gz, texel_mm=9.0 * ts)
+    patch = tx.sample("grass", gx, gz, texel_mm=6.0 * ts, variant=var)
+    soil_n = tx.sample("soil", gx, gz, texel_mm=9.0 * ts, variant=var)
     x0, z0, cell = geo
     sh = cv2.remap(shadow_map, ((gx - x0) / cell).astype(np.float32), ((gz - z0) / cell).astype(np.float32),
                    cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
-    yellow = np.clip(0.5 + 0.35 * patch, 0.0, 1.0)
+    yellow = np.clip(st.grass_dry[0] + st.grass_dry[1] * patch, 0.0, 1.0)
     grass_v = 0.8 + 0.16 * patch
     soil_v = 0.85 + 0.15 * soil_n
     out = np.empty(gx.shape + (3,), np.float32)
-    grass_a, grass_b = (0.20, 0.36, 0.10), (0.40, 0.42, 0.16)
-    soil = (0.42, 0.33, 0.24)
+    grass_a, grass_b = st.grass_rgb
+    soil = st.soil_rgb
     for k in range(3):
         grass = (grass_a[k] + (grass_b[k] - grass_a[k]) * yellow) * grass_v
         out[..., k] = (grass + (soil[k] * soil_v - grass) * soil_w) * sh

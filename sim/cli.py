@@ -11,6 +11,7 @@ from tqdm import tqdm
 from applepheno.device.capture.profiles import load_profile
 from applepheno.errors import UserError
 from applepheno.sim.scene import Knobs
+from applepheno.sim.styles import STYLES, get_style
 
 
 def _positive_float(text: str) -> float:
@@ -24,7 +25,10 @@ def _positive_float(text: str) -> float:
 
 
 def _knobs(args: argparse.Namespace) -> Knobs:
-    k = Knobs()
+    from applepheno.sim.scene import style_knobs
+
+    # The style's own camera distance range, unless --distance says otherwise.
+    k = style_knobs(get_style(getattr(args, "style", "default")))
     if args.misalign_deg is not None:
         if args.misalign_deg < 0:
             raise UserError(f"--misalign-deg: must be >= 0, got {args.misalign_deg}")
@@ -56,9 +60,9 @@ def _knobs(args: argparse.Namespace) -> Knobs:
 def _pair_job(job: tuple) -> str:
     from applepheno.sim.pairs import make_pair
 
-    phone, seed, index, out, scale, knobs, capture_json, sensor_orientation = job
+    phone, seed, index, out, scale, knobs, capture_json, sensor_orientation, style = job
     return str(make_pair(load_profile(phone), seed, index, Path(out), scale, knobs, capture_json,
-                         sensor_orientation))
+                         sensor_orientation, style))
 
 
 def cmd_pairs(args: argparse.Namespace) -> int:
@@ -69,7 +73,7 @@ def cmd_pairs(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(args.phone, args.seed, i, str(out), args.scale, knobs, not args.no_capture_json,
-             args.sensor_orientation) for i in range(1, args.trees + 1)]
+             args.sensor_orientation, args.style) for i in range(1, args.trees + 1)]
     bar = tqdm(total=len(jobs), desc="sim pairs", unit="tree")
     if args.workers > 1:
         with mp.get_context("spawn").Pool(args.workers) as pool:
@@ -104,7 +108,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         raise UserError(f"--images: must be at least 1, got {args.images}")
     if args.imgsz < 64:
         raise UserError(f"--imgsz: must be at least 64, got {args.imgsz}")
-    path = write_dataset(Path(args.out), args.images, args.seed, args.imgsz, args.workers)
+    path = write_dataset(Path(args.out), args.images, args.seed, args.imgsz, args.workers, style=args.style)
     print(f"wrote {args.images} images; dataset description {path}")
     return 0
 
@@ -112,9 +116,14 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 def cmd_preview(args: argparse.Namespace) -> int:
     from applepheno.sim.preview import write_preview
 
-    path = write_preview(Path(args.out), args.scenes, args.seed, args.width)
+    styles = [get_style(name.strip()) for name in args.style.split(",")]
+    path = write_preview(Path(args.out), args.scenes, args.seed, args.width, styles)
     print(f"wrote {path}")
     return 0
+
+
+STYLE_HELP = ("look of the orchard (docs/sim_styles.md): default (what the detector is trained on), or heldout "
+              "(the out-of-distribution test look: never train or tune on it)")
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -146,6 +155,7 @@ def register(parser: argparse.ArgumentParser) -> None:
                    help="hold the phone in landscape, its top to the left or right (default: portrait)")
     p.add_argument("--fit-landscape", action="store_true",
                    help="stand where a landscape photo would (the portrait twin of a --landscape pair)")
+    p.add_argument("--style", choices=list(STYLES), default="default", help=STYLE_HELP)
     p.add_argument("--workers", type=int, default=1)
     p.set_defaults(func=cmd_pairs)
 
@@ -171,6 +181,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", required=True)
     d.add_argument("--imgsz", type=int, default=640, help="long side of each image, px")
+    d.add_argument("--style", choices=list(STYLES), default="default", help=STYLE_HELP)
     d.add_argument("--workers", type=int, default=1)
     d.set_defaults(func=cmd_dataset)
 
@@ -179,4 +190,6 @@ def register(parser: argparse.ArgumentParser) -> None:
     v.add_argument("--scenes", type=int, default=4)
     v.add_argument("--seed", type=int, default=7)
     v.add_argument("--width", type=int, default=360, help="width of each scene tile, px")
+    v.add_argument("--style", default="default",
+                   help=f"look of the orchard, or several separated by commas (one row each): {', '.join(STYLES)}")
     v.set_defaults(func=cmd_preview)

@@ -22,7 +22,8 @@ from applepheno.sim import sensor
 from applepheno.sim.cameras import make_cameras
 from applepheno.sim.pairs import atomic_write, vfov_half_deg
 from applepheno.sim.render import render
-from applepheno.sim.scene import Knobs, make_scene
+from applepheno.sim.scene import Knobs, make_scene, style_knobs
+from applepheno.sim.styles import DEFAULT, HELDOUT_SEEDS, Style, get_style
 from applepheno.sim.truth import (
     CLASS_NAMES,
     MIN_FRUIT_BOX_FRACTION,
@@ -43,12 +44,14 @@ class TrainingImage:
     seed: list[int]
 
 
-def render_training_image(seed: list[int], imgsz: int = 640, knobs: Knobs | None = None) -> TrainingImage:
+def render_training_image(seed: list[int], imgsz: int = 640, knobs: Knobs | None = None,
+                          style: str | Style = DEFAULT) -> TrainingImage:
+    style = get_style(style)
     rng = np.random.default_rng(seed)
     phones = list_profiles()
     prof = load_profile(phones[int(rng.integers(len(phones)))])
-    knobs = knobs or Knobs()
-    scene = make_scene(rng, knobs, seed=seed, vfov_half_deg=vfov_half_deg(prof.main), wide=False)
+    knobs = knobs or style_knobs(style)
+    scene = make_scene(rng, knobs, seed=seed, vfov_half_deg=vfov_half_deg(prof.main), wide=False, style=style)
     scale = imgsz / max(prof.main.width_px, prof.main.height_px)
     main, _ = make_cameras(prof, scene.rig, scale)
     frame = render(scene, main)
@@ -75,9 +78,9 @@ def split_of(n_images: int, seed: int) -> list[str]:
     return ["val" if i in val else "train" for i in range(n_images)]
 
 
-def _job(args: tuple[int, int, int, str, str, int]) -> tuple[int, int]:
-    seed, index, imgsz, split, out, quality = args
-    img = render_training_image([seed, index], imgsz)
+def _job(args: tuple[int, int, int, str, str, int, str]) -> tuple[int, int]:
+    seed, index, imgsz, split, out, quality, style = args
+    img = render_training_image([seed, index], imgsz, style=style)
     name = f"sim_{seed}_{index:05d}"
     ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(img.rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality])
     assert ok
@@ -89,13 +92,20 @@ def _job(args: tuple[int, int, int, str, str, int]) -> tuple[int, int]:
 
 
 def write_dataset(out: Path, n_images: int, seed: int, imgsz: int = 640, workers: int = 1,
-                  progress: bool = True) -> Path:
+                  progress: bool = True, style: str | Style = DEFAULT) -> Path:
+    """A labelled set in `style`. The held-out look's sets are for testing a detector only: data.yaml says so."""
+    style = get_style(style)
+    if seed in HELDOUT_SEEDS:
+        from applepheno.errors import UserError
+
+        raise UserError(f"--seed {seed}: seeds {HELDOUT_SEEDS.start}-{HELDOUT_SEEDS.stop - 1} are reserved for "
+                        "held-out test pairs and never render a dataset (docs/sim_styles.md)")
     splits = split_of(n_images, seed)
     for sub in ("images", "labels"):
         for split in ("train", "val"):
             (out / sub / split).mkdir(parents=True, exist_ok=True)
     quality = Knobs().jpeg_quality
-    jobs = [(seed, i + 1, imgsz, splits[i], str(out), quality) for i in range(n_images)]
+    jobs = [(seed, i + 1, imgsz, splits[i], str(out), quality, style.name) for i in range(n_images)]
     bar = tqdm(total=n_images, desc="sim dataset", unit="img", disable=not progress)
     if workers > 1:
         with mp.get_context("spawn").Pool(workers) as pool:
@@ -116,6 +126,9 @@ def write_dataset(out: Path, n_images: int, seed: int, imgsz: int = 640, workers
         "applepheno": {
             "generator": "applepheno sim dataset",
             "seed": seed, "images": n_images, "imgsz": imgsz,
+            "style": style.name,
+            # The held-out look is the project's out-of-distribution test: never train or tune on it.
+            "for_training": style.name == "default",
             "split": {"train": splits.count("train"), "val": splits.count("val"),
                       "rule": "fixed permutation of the seed, 25 % val (paper: 225/75 of 300)"},
             "originals_only": True,

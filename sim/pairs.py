@@ -23,8 +23,9 @@ from applepheno.device.capture.profiles import CameraSpec, PhoneProfile
 from applepheno.sim import sensor
 from applepheno.sim.cameras import ViewCamera, make_cameras, misalignment, scaled_spec
 from applepheno.sim.render import render
-from applepheno.sim.scene import Knobs, Scene, make_scene
+from applepheno.sim.scene import Knobs, Scene, make_scene, style_knobs
 from applepheno.sim.shading import Frame
+from applepheno.sim.styles import DEFAULT, Style, get_style
 from applepheno.sim.truth import scene_truth
 
 # EXIF tags (TIFF/EXIF 2.32 numbers).
@@ -54,11 +55,13 @@ def vfov_half_deg(spec: CameraSpec, landscape: bool = False) -> float:
 
 
 def pair_scene(profile: PhoneProfile, seed: int | list[int], knobs: Knobs | None = None,
-               distance_mm: float | None = None) -> Scene:
-    knobs = knobs or Knobs()
+               distance_mm: float | None = None, style: str | Style = DEFAULT) -> Scene:
+    """The scene of one pair. Without knobs, the style's (its camera distance range included)."""
+    style = get_style(style)
+    knobs = knobs or style_knobs(style)
     rng = np.random.default_rng(seed)
     fit = vfov_half_deg(profile.main, knobs.landscape is not None or knobs.fit_landscape)
-    return make_scene(rng, knobs, seed=seed, vfov_half_deg=fit, distance_mm=distance_mm)
+    return make_scene(rng, knobs, seed=seed, vfov_half_deg=fit, distance_mm=distance_mm, style=style)
 
 
 def render_photos(profile: PhoneProfile, scene: Scene, scale: float = 1.0) -> RenderedPair:
@@ -246,8 +249,9 @@ def tree_seed(seed: int, index: int) -> list[int]:
 
 
 def make_pair(profile: PhoneProfile, seed: int, index: int, out_root: Path, scale: float, knobs: Knobs,
-              capture_json: bool, sensor_orientation: bool) -> Path:
-    scene = pair_scene(profile, tree_seed(seed, index), knobs)
+              capture_json: bool, sensor_orientation: bool, style: str | Style = DEFAULT) -> Path:
+    """Render and write tree folder `index`. `knobs` are used as given: style_knobs() gives a style's."""
+    scene = pair_scene(profile, tree_seed(seed, index), knobs, style=style)
     pair = render_pair(profile, scene, scale)
     out = out_root / f"tree_{index:04d}"
     write_pair(pair, out, capture_json, sensor_orientation)

@@ -8,8 +8,9 @@ import cv2
 import numpy as np
 
 from applepheno.device.capture.profiles import list_profiles, load_profile
-from applepheno.sim.pairs import pair_scene, render_pair
-from applepheno.sim.scene import Knobs
+from applepheno.sim.pairs import atomic_write, pair_scene, render_pair
+from applepheno.sim.scene import style_knobs
+from applepheno.sim.styles import DEFAULT, Style
 
 COLORS = {0: (255, 60, 60), 1: (60, 140, 255), 2: (40, 230, 40), 3: (255, 220, 0)}  # RGB per class
 
@@ -34,17 +35,18 @@ def truth_lines(truth: dict) -> list[str]:
         f"trunk {t['trunk_diameter_mm']:.1f} mm  ground {t['ground_diameter_mm']:.1f} mm",
         f"height {t['tree_height_mm'] / 1000:.2f} m  lean {t['lean_deg']:.1f} deg",
         f"fruit {len(fr)} ({len(vis)} labelled)  {min(hd):.0f}-{max(hd):.0f} mm" if hd else "no fruit",
-        "sun" if truth["knobs"]["drawn"]["sunny"] else "overcast",
+        f"{'sun' if truth['knobs']['drawn']['sunny'] else 'overcast'}  camera {cam['height_mm'] / 1000:.2f} m up  "
+        f"{truth['knobs']['drawn']['cultivar']}",
     ]
 
 
-def contact_sheet(n: int = 4, seed: int = 7, width_px: int = 360) -> np.ndarray:
+def contact_sheet(n: int = 4, seed: int = 7, width_px: int = 360, style: Style = DEFAULT) -> np.ndarray:
     """n scenes (main camera, labels drawn) with the ultra-wide photo and the truth under each."""
     tiles = []
     phones = list_profiles()
     for i in range(n):
         prof = load_profile(phones[i % len(phones)])
-        scene = pair_scene(prof, [seed, i + 1], Knobs())
+        scene = pair_scene(prof, [seed, i + 1], style_knobs(style), style=style)
         # Rendered so that the ultra-wide photo fills the tile; the main photo is reduced for display.
         scale = width_px / prof.ultrawide.width_px
         pair = render_pair(prof, scene, scale)
@@ -66,8 +68,26 @@ def contact_sheet(n: int = 4, seed: int = 7, width_px: int = 360) -> np.ndarray:
     return np.concatenate(row, axis=1)
 
 
-def write_preview(out: Path, n: int = 4, seed: int = 7, width_px: int = 360) -> Path:
-    sheet = contact_sheet(n, seed, width_px)
+def style_sheets(n: int, seed: int, width_px: int, styles: list[Style]) -> np.ndarray:
+    """One contact-sheet row per style, each under a band naming it (the same seeds in every row)."""
+    rows = []
+    for st in styles:
+        sheet = contact_sheet(n, seed, width_px, st)
+        band = np.full((26, sheet.shape[1], 3), 255, np.uint8)
+        cv2.putText(band, f"style {st.name}", (5, 19), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+        rows.append(np.concatenate([band, sheet], axis=0))
+    return np.concatenate(rows, axis=0)
+
+
+def write_preview(out: Path, n: int = 4, seed: int = 7, width_px: int = 360,
+                  styles: list[Style] | None = None) -> Path:
+    """The contact sheet as a PNG, written to a temporary name and moved into place."""
+    styles = styles or [DEFAULT]
+    sheet = contact_sheet(n, seed, width_px, styles[0]) if len(styles) == 1 else style_sheets(n, seed, width_px,
+                                                                                              styles)
     out.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    ok, png = cv2.imencode(".png", cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    if not ok:
+        raise RuntimeError(f"{out}: PNG encoding failed")
+    atomic_write(out, png.tobytes())
     return out

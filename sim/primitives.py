@@ -101,27 +101,30 @@ def draw_tube_chunk(scene: Scene, cam: ViewCamera, frame: Frame, tube: Tube, s_l
     u = (theta * rh + tube.tex_offset[0]).astype(np.float32)
     v = (s_hit + tube.tex_offset[1]).astype(np.float32)
     shade = lambert(nx, ny, nz, light)
+    st = scene.style
+    var = st.texture_variant
     if tube.material == "bark":
         # Plates and blotches at the cm scale, fine grain, a few streaks, horizontal lenticels: texture in
         # every direction, because our phones' baselines are vertical and matching runs along the trunk.
-        n = tx.sample(("soil", "bark_fine", "bark", "foliage"), u, v, texel_mm=0.6)
+        n = tx.sample(("soil", "bark_fine", "bark", "foliage"), u, v, texel_mm=st.bark_texel_mm, variant=var)
         plates, fine, streak, blotch = n[:, 0], n[:, 1], n[:, 2], n[:, 3]
         # Grain and lenticels (short horizontal dashes) that a 64 MP photo resolves.
-        g = tx.sample(("bark_fine", "speckle"), u * 0.35, v, texel_mm=0.15)
+        g = tx.sample(("bark_fine", "speckle"), u * 0.35, v, texel_mm=st.bark_grain_texel_mm, variant=var)
         fine = 0.5 * fine + 0.8 * g[:, 0]
         lent = np.clip(g[:, 1] - 1.7, 0.0, 1.0)
-        val = 0.74 + 0.2 * plates + 0.1 * fine + 0.06 * streak + 0.35 * lent
-        tint = 1.0 + 0.07 * blotch
+        m0, m_plates, m_fine, m_streak, m_lent = st.bark_mix
+        val = m0 + m_plates * plates + m_fine * fine + m_streak * streak + m_lent * lent
+        tint = 1.0 + st.bark_blotch * blotch
     else:
-        n1 = tx.sample("speckle", u, v, texel_mm=0.8)
-        n3 = tx.sample("soil", u, v, texel_mm=4.0)
+        n1 = tx.sample("speckle", u, v, texel_mm=0.8, variant=var)
+        n3 = tx.sample("soil", u, v, texel_mm=4.0, variant=var)
         val = 0.9 + 0.08 * n1 + 0.08 * n3
         tint = np.ones_like(val)
     if tube.kind == "trunk":
         # The rootstock below the graft union is a little darker and redder than the scion.
         tree = scene.trees[tube.tree]
         below = np.clip((tree.graft_height_mm - s_hit) / 25.0 + 0.5, 0.0, 1.0)
-        val = val * (1.0 - 0.08 * below)
+        val = val * (1.0 - st.rootstock_darker * below)
     col = np.empty((len(t), 3), np.float64)
     for k in range(3):
         col[:, k] = tube.color[k] * val * shade * light.tint[k] * (tint if k != 2 else 1.0)
@@ -320,7 +323,8 @@ def draw_fruit(scene: Scene, cam: ViewCamera, frame: Frame, fruit: Fruit, light:
     lon = np.arctan2(px_ * f2[0] + py_ * f2[1] + pz_ * f2[2], px_ * f1[0] + py_ * f1[1] + pz_ * f1[2])
     u = (lon * fruit.r_equator_mm + fruit.tex_offset[0]).astype(np.float32)
     v = (along + fruit.tex_offset[1]).astype(np.float32)
-    n = tx.sample(("bark", "foliage", "speckle"), u, v, texel_mm=0.35)
+    n = tx.sample(("bark", "foliage", "speckle"), u, v, texel_mm=scene.style.fruit_texel_mm,
+                  variant=scene.style.texture_variant)
     streak, blotch = n[:, 0], n[:, 1]
     dots = np.clip(n[:, 2] - 2.0, 0.0, 1.0)
     bd = cam.dir_to_cam(fruit.blush_dir)

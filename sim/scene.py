@@ -14,7 +14,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-ROW_SPACING_MM = 3500.0  # section 2.1
+from applepheno.sim.styles import DEFAULT, Style
+
+ROW_SPACING_MM = 3500.0  # section 2.1 (the default style's; Scene.style.row_spacing_mm is the scene's)
 
 # The paper's mean ratio of ground (graft) diameter to trunk diameter (section 2.7).
 GROUND_TO_TRUNK_RATIO = 2.18
@@ -200,6 +202,7 @@ class Scene:
     cultivar: str = "red"  # fruit colour style of the block (FRUIT_STYLES)
     texel_scale: float = 1.0  # background texture scale: a landscape km away needs texels metres wide
     landscape: bool = False  # the hedge is a far slope of fields and woods (calibration captures)
+    style: Style = DEFAULT  # the look: tree shapes, colours, textures, sky, ground, rig, light (sim/styles.py)
 
     def all_fruits(self) -> list[Fruit]:
         return [f for t in self.trees for f in t.fruits] + self.extra_fruits
@@ -254,17 +257,24 @@ def hsv_color(rng: np.random.Generator, h: float, s: float, v: float, jitter: tu
 
 # --- the whole scene ----------------------------------------------------------------------------------
 
-def make_light(rng: np.random.Generator) -> Light:
-    sunny = bool(rng.random() < 0.45)
-    sun_dir = direction(float(rng.uniform(-160.0, -20.0)), float(rng.uniform(20.0, 65.0)))
+def make_light(rng: np.random.Generator, style: Style = DEFAULT) -> Light:
+    st = style
+    sunny = bool(rng.random() < st.sunny_p)
+    azimuth = float(rng.uniform(*st.sun_azimuth_range_deg))
+    sun_dir = direction(azimuth, float(rng.uniform(*st.sun_elevation_range_deg)))
     if sunny:
-        return Light(True, sun_dir, float(rng.uniform(0.75, 0.95)), float(rng.uniform(0.30, 0.42)),
-                     np.array([0.25, 0.45, 0.85]), np.array([0.72, 0.82, 0.95]), float(rng.uniform(0.0, 0.45)),
-                     np.array([1.0, 0.97, 0.92]))
-    grey = float(rng.uniform(0.70, 0.88))
-    return Light(False, sun_dir, float(rng.uniform(0.12, 0.3)), float(rng.uniform(0.62, 0.8)),
-                 np.array([grey * 0.82, grey * 0.85, grey * 0.9]), np.array([grey, grey, grey * 1.02]),
-                 float(rng.uniform(0.6, 1.0)), np.array([0.96, 0.98, 1.0]))
+        # drawn in this order: strength, ambient, cloud cover
+        strength = float(rng.uniform(*st.sun_strength_range))
+        ambient = float(rng.uniform(*st.sun_ambient_range))
+        return Light(True, sun_dir, strength, ambient, np.array(st.sun_sky_top), np.array(st.sun_sky_horizon),
+                     float(rng.uniform(*st.sun_cloud_range)), np.array(st.sun_tint))
+    grey = float(rng.uniform(*st.overcast_grey_range))
+    (t0, t1, t2), (h0, h1, h2) = st.overcast_sky_top, st.overcast_sky_horizon
+    # grey * 1.0 is grey exactly, so the default's horizon [grey, grey, grey * 1.02] is unchanged
+    return Light(False, sun_dir, float(rng.uniform(*st.overcast_strength_range)),
+                 float(rng.uniform(*st.overcast_ambient_range)),
+                 np.array([grey * t0, grey * t1, grey * t2]), np.array([grey * h0, grey * h1, grey * h2]),
+                 float(rng.uniform(*st.overcast_cloud_range)), np.array(st.overcast_tint))
 
 
 def fit_distance_and_tilt(tree_height_mm: float, camera_height_mm: float, distance_mm: float,
@@ -308,8 +318,8 @@ def unit_knobs(knobs: Knobs, unit_seed: int) -> Knobs:
 
 
 def make_rig(rng: np.random.Generator, knobs: Knobs, tree_height_mm: float, distance_mm: float | None,
-             vfov_half_deg: float) -> Rig:
-    cam_h = float(rng.uniform(1000.0, 1500.0))
+             vfov_half_deg: float, style: Style = DEFAULT) -> Rig:
+    cam_h = float(rng.uniform(*style.camera_height_range_mm))
     dist = float(distance_mm if distance_mm is not None else rng.uniform(*knobs.distance_range_mm))
     aim, slack = 0.0, knobs.pitch_max_deg
     if knobs.aim_to_fit:
@@ -341,25 +351,35 @@ def make_rig(rng: np.random.Generator, knobs: Knobs, tree_height_mm: float, dist
                int(rng.integers(0, 2**31 - 1)), stamp)
 
 
+def style_knobs(style: Style, knobs: Knobs | None = None) -> Knobs:
+    """`knobs` (default Knobs()) with the style's camera distance range: the distance is part of the look."""
+    return replace(knobs or Knobs(), distance_range_mm=tuple(style.distance_range_mm))
+
+
 def make_scene(rng: np.random.Generator, knobs: Knobs | None = None, seed: int | None = None,
                vfov_half_deg: float = 33.0, distance_mm: float | None = None, detail: float = 1.0,
-               wide: bool = True) -> Scene:
+               wide: bool = True, style: Style = DEFAULT) -> Scene:
     """A front row of trees (the target in the middle), a back row, posts, wires, a far hedge.
 
     `vfov_half_deg` is the main camera's half vertical field of view (for aiming); `detail` scales the
     number of leaves; `wide=False` leaves out the trees only the ultra-wide can see (training images).
+    `style` is the look (sim/styles.py); the camera distance comes from the knobs (style_knobs gives the
+    style's). Every style draws from `rng` in the same order, so DEFAULT gives the bytes it always gave.
     """
-    from applepheno.sim.trees import FRUIT_STYLES, make_tree  # trees.py is built on this module's types
+    from applepheno.sim.trees import make_tree  # trees.py is built on this module's types
 
+    st = style
     knobs = knobs or Knobs()
-    target_height = float(rng.uniform(2000.0, 3800.0))
-    rig = make_rig(rng, knobs, target_height, distance_mm, vfov_half_deg)
-    light = make_light(rng)
+    target_height = float(rng.uniform(*st.tree_height_range_mm))
+    rig = make_rig(rng, knobs, target_height, distance_mm, vfov_half_deg, st)
+    light = make_light(rng, st)
     ground_y = rig.camera_height_mm
     row_z = rig.distance_mm
-    spacing = float(rng.uniform(1400.0, 2200.0))
-    # One cultivar per orchard block (Gala-like red, green, yellow); apples still vary one by one.
-    style = str(rng.choice(list(FRUIT_STYLES), p=[0.6, 0.2, 0.2]))
+    row_spacing = st.row_spacing_mm
+    spacing = float(rng.uniform(*st.tree_spacing_range_mm))
+    # One cultivar per orchard block (default: Gala-like red, green, yellow); apples still vary one by one.
+    cultivar = str(rng.choice(list(st.cultivars), p=list(st.cultivar_p)))
+    lo_h, hi_h = st.tree_height_clip_mm
     trees: list[Tree] = []
     target = 0
     n_front, n_back = (3, 5) if wide else (2, 3)
@@ -373,10 +393,11 @@ def make_scene(rng: np.random.Generator, knobs: Knobs | None = None, seed: int |
     for k in range(-n_front, n_front + 1):
         x = k * spacing + rng.uniform(-120.0, 120.0) if k else 0.0
         z = row_z + (rng.uniform(-80.0, 80.0) if k else 0.0)
-        h = target_height if k == 0 else float(np.clip(target_height + rng.normal(0, 250.0), 1900.0, 3900.0))
+        h = target_height if k == 0 else float(np.clip(target_height + rng.normal(0, 250.0), lo_h, hi_h))
         if unseen(x, z):
             continue
-        tree = make_tree(rng, len(trees), 0, (x, z), ground_y, h, leaf_count_scale=detail, style=style)
+        tree = make_tree(rng, len(trees), 0, (x, z), ground_y, h, leaf_count_scale=detail, cultivar=cultivar,
+                         style=st)
         if k == 0:
             target = len(trees)
             # Centre the tree in view: shift it so the crown middle sits on the optical axis.
@@ -386,17 +407,17 @@ def make_scene(rng: np.random.Generator, knobs: Knobs | None = None, seed: int |
     back_shift = float(rng.uniform(0.0, spacing))
     for k in range(-n_back, n_back + 1):
         x = k * spacing + back_shift + rng.uniform(-100.0, 100.0)
-        h = float(np.clip(target_height + rng.normal(0, 300.0), 1900.0, 3900.0))
+        h = float(np.clip(target_height + rng.normal(0, 300.0), lo_h, hi_h))
         n_fruit = int(rng.integers(10, 40))
-        if unseen(x, row_z + ROW_SPACING_MM):
+        if unseen(x, row_z + row_spacing):
             continue
-        trees.append(make_tree(rng, len(trees), 1, (x, row_z + ROW_SPACING_MM), ground_y, h, leaf_scale=1.25,
-                               leaf_count_scale=0.45 * detail, n_fruit=n_fruit, style=style))
+        trees.append(make_tree(rng, len(trees), 1, (x, row_z + row_spacing), ground_y, h, leaf_scale=1.25,
+                               leaf_count_scale=0.45 * detail, n_fruit=n_fruit, cultivar=cultivar, style=st))
 
     # Trellis: a post every ~9 m somewhere along each row, wires at fixed heights.
     posts: list[Tube] = []
     wires: list[Wire] = []
-    for z in (row_z - 150.0, row_z + ROW_SPACING_MM - 150.0):
+    for z in (row_z - 150.0, row_z + row_spacing - 150.0):
         post_spacing = float(rng.uniform(8000.0, 10000.0))
         x0 = float(rng.uniform(-post_spacing, 0.0))
         # A photographer does not pick a tree hidden behind a post: keep posts off the target's trunk.
@@ -416,9 +437,11 @@ def make_scene(rng: np.random.Generator, knobs: Knobs | None = None, seed: int |
             wires.append(Wire(np.array([-30000.0, ground_y - h, z]), np.array([30000.0, ground_y - h, z]), 1.3))
 
     scene = Scene(seed=seed, knobs=knobs, rig=rig, light=light, trees=trees, posts=posts, wires=wires,
-                  ground_y_mm=ground_y, row_z_mm=row_z, soil_half_width_mm=float(rng.uniform(450.0, 800.0)),
-                  hedge_z_mm=row_z + 2 * ROW_SPACING_MM, hedge_top_mm=float(rng.uniform(2400.0, 3400.0)),
-                  target=target, cultivar=style)
+                  ground_y_mm=ground_y, row_z_mm=row_z,
+                  soil_half_width_mm=float(rng.uniform(*st.soil_half_width_range_mm)),
+                  hedge_z_mm=row_z + st.hedge_rows * row_spacing,
+                  hedge_top_mm=float(rng.uniform(*st.hedge_top_range_mm)),
+                  target=target, cultivar=cultivar, style=st)
     scale_motion(scene)
     assign_ids(scene)
     return scene

@@ -34,10 +34,27 @@ def periodic_noise(size: int, beta: float, seed: int, aspect: tuple[float, float
     return tile.astype(np.float32)
 
 
+# The held-out look's tiles (variant 1): other noise, and other spectra where a look shows it (coarser,
+# longer bark fissures; finer, longer grass blades; rougher fruit and leaf mottling).
+VARIANT_SPECS = {
+    1: {
+        "bark": (1.4, 101, (1.0, 10.0)),
+        "bark_fine": (0.6, 102, (1.0, 2.0)),
+        "grass": (1.1, 103, (1.0, 1.0)),
+        "grass_blades": (0.4, 104, (7.0, 1.0)),
+        "soil": (1.1, 105, (1.0, 1.0)),
+        "clouds": (2.0, 106, (1.0, 4.0)),
+        "speckle": (0.3, 107, (1.0, 1.0)),
+        "foliage": (0.8, 108, (1.0, 1.0)),
+        "hills": (1.6, 109, (1.0, 1.0)),
+    },
+}
+
+
 @cache
-def tile(name: str) -> np.ndarray:
-    """Named noise tiles; values roughly in [-3, 3]."""
-    specs = {
+def tile(name: str, variant: int = 0) -> np.ndarray:
+    """Named noise tiles; values roughly in [-3, 3]. `variant` 0 is the default look's, others in VARIANT_SPECS."""
+    specs = VARIANT_SPECS[variant] if variant else {
         "bark": (1.2, 1, (1.0, 6.0)),       # fissures run along tile y (the trunk height)
         "bark_fine": (0.8, 2, (1.0, 1.0)),
         "grass": (0.9, 3, (1.0, 1.0)),
@@ -55,19 +72,21 @@ def tile(name: str) -> np.ndarray:
 
 
 @cache
-def stack(names: tuple[str, ...]) -> np.ndarray:
+def stack(names: tuple[str, ...], variant: int = 0) -> np.ndarray:
     """Several tiles as the channels of one (up to 4): one remap samples them all at the same point."""
-    t = np.ascontiguousarray(np.stack([tile(n) for n in names], axis=-1))
+    t = np.ascontiguousarray(np.stack([tile(n, variant) for n in names], axis=-1))
     t.setflags(write=False)
     return t
 
 
-def sample(name: str | tuple[str, ...], u: np.ndarray, v: np.ndarray, texel_mm: float) -> np.ndarray:
+def sample(name: str | tuple[str, ...], u: np.ndarray, v: np.ndarray, texel_mm: float,
+           variant: int = 0) -> np.ndarray:
     """Sample tile `name` (or a stack of tiles) at surface coordinates u (tile x), v (tile y) in mm.
 
     The result has u's shape (plus a channel axis for a stack); the tile repeats for any coordinate.
+    `variant` picks the look's set of tiles (Style.texture_variant).
     """
-    t = stack(name) if isinstance(name, tuple) else tile(name)
+    t = stack(name, variant) if isinstance(name, tuple) else tile(name, variant)
     inv = np.float32(1.0 / texel_mm)
     shape = np.shape(u)
     mx = np.multiply(u, inv, dtype=np.float32)

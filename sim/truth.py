@@ -289,6 +289,10 @@ def scene_truth(scene: Scene, profile_name: str, main: ViewCamera, uw: ViewCamer
             "sun_dir_main": [float(v) for v in main.dir_to_cam(scene.light.sun_dir)],
             "cloud_cover": scene.light.cloud_cover}},
     }
+    if scene.style.name != "default":
+        # The look (sim/styles.py). Left out for the default look, so its truth.json keeps the bytes it had
+        # before looks existed; a truth.json without "style" is the default look.
+        out = {"format": out["format"], "style": scene.style.name, **out}
     if extra:
         out.update(extra)
     return out
