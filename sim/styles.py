@@ -159,7 +159,7 @@ HELDOUT = Style(
     overcast_sky_horizon=(1.0, 1.0, 1.0),
     overcast_cloud_range=(0.85, 1.0),
     overcast_tint=(0.94, 0.97, 1.03),
-    # Thicker, more leaning trunks on a tall, barely swollen shank; fewer, longer, upright scaffolds in a
+    # No thin trunks, more lean, a tall, barely swollen shank; fewer, longer, upright scaffolds in a
     # flat wall.
     lean_sigma_deg=9.0,
     lean_max_deg=20.0,
