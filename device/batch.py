@@ -193,9 +193,8 @@ def measure_item(settings: BatchSettings, name: str, item: Item, stamp: dict) ->
         d = result.as_dict()
         d["status"] = res.tree_status(d)
         d["batch"] = stamp
-        out.update(result=d, status=d["status"])
-        if settings.overlay:
-            out["overlay"] = _overlay_jpeg(result, d)
+        overlay = _overlay_jpeg(result, d) if settings.overlay else None  # a failed overlay fails the tree
+        out.update(result=d, status=d["status"], overlay=overlay)
     except UserError as exc:
         out["error"] = str(exc)
     except MemoryError:

@@ -269,3 +269,35 @@ def build_report(results_csv: Path, out_dir: Path, overlay_dir: Path | None = No
     index = out_dir / "index.html"
     res.write_atomic(index, page)
     return index
+
+
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync"]
+
+
+def screenshot(index_html: Path, png: Path, chromium: str = "/usr/bin/chromium", width_px: int = 1400) -> list[str]:
+    """A full-page PNG of the report in headless Chromium; returns the page's console errors (none expected)."""
+    try:
+        from playwright.sync_api import Error, sync_playwright
+    except ImportError:
+        raise UserError("--screenshot needs playwright: pip install playwright (it drives chromium)") from None
+    if not Path(chromium).is_file():
+        raise UserError(f"{chromium}: no such browser (apt-get install chromium, or give --chromium)")
+    errors: list[str] = []
+    png = Path(png)
+    png.parent.mkdir(parents=True, exist_ok=True)
+    tmp = png.with_name(f".{png.stem}.tmp.png")
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=chromium, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": width_px, "height": 900})
+            page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(Path(index_html).resolve().as_uri())
+            page.wait_for_load_state("load")
+            page.screenshot(path=str(tmp), full_page=True)
+            browser.close()
+    except Error as exc:
+        raise UserError(f"{chromium}: the browser failed ({str(exc).splitlines()[0]})") from None
+    os.replace(tmp, png)
+    return errors

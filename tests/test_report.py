@@ -9,14 +9,13 @@ import pytest
 
 from applepheno.cli import main
 from applepheno.device.capture.profiles import load_profile
+from applepheno.device.report import CHROMIUM_ARGS
 from applepheno.sim.pairs import make_pair
 from applepheno.sim.scene import Knobs
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "yolov5s-apple.yaml"
 CHROMIUM = "/usr/bin/chromium"  # Debian's package: .ci/run installs it
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync"]
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +52,13 @@ def test_report_is_self_contained(measured):
 
 def test_report_cli_with_truth_adds_table3(measured, tmp_path, capsys):
     pairs, out, _ = measured
-    assert main(["report", str(out), "--out", str(tmp_path / "r"), "--truth", str(pairs)]) == 0
+    shot = tmp_path / "shot.png"
+    assert main(["report", str(out), "--out", str(tmp_path / "r"), "--truth", str(pairs), "--screenshot",
+                 str(shot), "--chromium", CHROMIUM]) == 0  # 0: no console error either
+    from PIL import Image
+
+    with Image.open(shot) as im:
+        assert im.width == 1400 and im.height > 1500  # the whole page: plots, Table 3 and five rows
     page = (tmp_path / "r" / "index.html").read_text()
     assert "Table 3" in page and "MAPE (%) paper" in page and "11.20" in page
     assert (tmp_path / "r" / "scatter.png").stat().st_size > 10_000
