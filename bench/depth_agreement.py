@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -35,12 +36,17 @@ def _owner(det: dict, labels: list[dict], target_tree: int) -> str:
     return owner
 
 
-def tally(pairs_root: Path, model: Path, backend: str) -> dict:
-    det = load_detector(model, backend=backend)
+def tally(pairs_root: Path, model: Path, backend: str, from_json: Path | None = None) -> dict:
+    """from_json: a folder of per-tree JSON files of a run with the target check on (its detections and
+    canopy depth are all this needs), instead of measuring the pairs again."""
+    det = None if from_json else load_detector(model, backend=backend)
     ratios: dict[str, list[float]] = {"target": [], "other": [], "none": []}
     stem, back = [], []
     for pair in find_pairs(pairs_root):
-        r = run_pair(pair, det, PipelineOptions(target_agree_range=(0.0, float("inf")))).as_dict()
+        if from_json:
+            r = json.loads((from_json / f"{pair.name}.json").read_text())
+        else:
+            r = run_pair(pair, det, PipelineOptions(target_agree_range=(0.0, float("inf")))).as_dict()
         canopy = (r.get("target") or {}).get("canopy_depth_mm")
         if not canopy:
             continue
@@ -73,9 +79,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--model", type=Path, default=REPO / "models" / "yolov5s-apple.yaml")
     p.add_argument("--backend", default="onnxruntime")
     p.add_argument("--out", type=Path, default=None, help="write the tallies as JSON here")
+    p.add_argument("--from-json", type=Path, default=None,
+                   help="per-tree JSON folder of a run with the target check on, instead of measuring again")
     args = p.parse_args(argv)
-    t = tally(args.pairs, args.model, args.backend)
-    lines = [f"# python -m applepheno.bench.depth_agreement {args.pairs}",
+    t = tally(args.pairs, args.model, args.backend, args.from_json)
+    lines = [f"# python -m applepheno.bench.depth_agreement {' '.join(argv or sys.argv[1:])}",
              "ratio = depth / the target canopy's dense depth (near mode of the box's upper 3/4)",
              f"true target stem:            {_q(t['stem'])}",
              f"true back-row stems in view: {_q(t['back_row_stems'])}"]

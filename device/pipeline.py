@@ -29,7 +29,7 @@ from applepheno.device.measure.phenotypes import (
 )
 from applepheno.device.measure.plausibility import is_implausible
 from applepheno.device.measure.refine import stem_width
-from applepheno.device.measure.target import TargetDepth, parts_at_target_depth
+from applepheno.device.measure.target import AGREE_RANGE, TargetDepth, parts_at_target_depth
 from applepheno.device.measure.tree_top import find_tree_top
 from applepheno.device.stereo.dense import DenseDisparity, dense_disparity
 from applepheno.device.stereo.matching import CLASS_OPTIONS, MatchResult, disparity_range_px, match_box
@@ -53,8 +53,8 @@ class PipelineOptions:
     calibration: object | None = None  # applepheno.device.stereo.calibration.Calibration
     self_calibrate: bool = False
     # parts of the target tree must lie within this range of its canopy's dense depth (measure/target.py,
-    # AGREE_RANGE); None leaves the dense map out
-    target_agree_range: tuple[float, float] | None = None
+    # AGREE_RANGE); None leaves the check out
+    target_agree_range: tuple[float, float] | None = AGREE_RANGE
 
 
 @dataclass
@@ -241,8 +241,10 @@ def dense_around_target(objects: list[ObjectDepth], vp: VirtualPair, main_cam: I
     x1, y1, x2, y2 = (v * cam.main_scale for v in tree.box)
     # room beside the tree for SGBM's search along the baseline, and below it for the ground at its foot
     pad = 0.3 * (x2 - x1)
+    # a map cell of about 1/740 of the focal: a 64 MP pair's working focal takes 4 px cells, a 16 MP one 2
+    step = int(np.clip(round(cam.focal_px / 740.0), 1, 4))
     dense = dense_disparity(vp.main, vp.ultrawide, cam.baseline_dir, cam.focal_px, cam.baseline_length_mm,
-                            *disparity_range, crop_px=(x1 - pad, y1 - pad, x2 + pad, y2 + 2 * pad),
+                            *disparity_range, step=step, crop_px=(x1 - pad, y1 - pad, x2 + pad, y2 + 2 * pad),
                             offset_px=offset_px)
     return tree, dense
 

@@ -26,6 +26,10 @@ STEM_BAND = 0.12  # cells within this fraction of the box's width from the stem'
 MIN_CELLS = 200
 MAX_RESIDUAL_PX = 1.6  # rms of the trimmed fit, virtual px; real grounds gave 0.8-1.2 on tuning trees
 BASE_WINDOW = (0.6, 1.25)  # the base must lie within these fractions of the box's height from its top
+# The base row is only as good as the disparities: a stem disparity off by about a quarter pixel (what SGBM
+# resolves) moves it by 0.25 / b rows. It is used when that is under 3 % of the box's height.
+DISPARITY_PRECISION_PX = 0.25
+MAX_BASE_ERROR = 0.03
 
 
 @dataclass(frozen=True)
@@ -76,6 +80,9 @@ def find_ground_contact(dense: DenseDisparity, tree_box: tuple[float, float, flo
         return GroundContact(None, f"the ground fit is loose (rms {rms:.2f} px)", plane, rms, n)
     y = (stem_disparity_px - a * stem_x_px - c) / b
     x1, y1, x2, y2 = tree_box
+    if DISPARITY_PRECISION_PX / b > MAX_BASE_ERROR * (y2 - y1):
+        return GroundContact(None, f"the ground's disparity grows too slowly ({b * 1000:.2f} px per 1000 rows) to "
+                                   "place the base within 3 % of the tree's height", plane, rms, n)
     lo, hi = BASE_WINDOW
     if not y1 + lo * (y2 - y1) <= y <= y1 + hi * (y2 - y1):
         return GroundContact(None, f"the ground reaches the stem's disparity at row {y:.0f}, far from the box's "

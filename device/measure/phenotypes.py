@@ -54,7 +54,7 @@ class MeasureOptions:
     tree_top: str = "stereo"  # or "box": the whole-tree box's top as detected (device/measure/tree_top.py)
     # "stereo": the height's bottom where the ground plane of the dense map meets the stem's disparity
     # (device/measure/ground_contact.py); "box": the whole-tree box's bottom as detected
-    tree_base: str = "box"
+    tree_base: str = "stereo"
     canopy_halfdepth_mm: float = 800.0  # fruit this far in front of / behind the stem are mismatches
     fruit_neighbours: int = 4
 

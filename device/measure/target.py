@@ -8,13 +8,19 @@ box, and when the target's own stem was missed it became the stem, three metres 
 The dense disparity of the pair (stereo/dense.py) says how far the target is without the detector: the
 canopy inside the box is its nearest well-supported disparity. A part whose own matched depth is not
 within AGREE_RANGE of that depth is not the target's and is dropped, with the reason kept for the
-per-tree JSON. The range is chosen on tuning trees with bench/depth_agreement.py, which tallies where the
-target's own parts and the other trees' parts lie relative to the canopy depth.
+per-tree JSON. A part nearer than the canopy is no other tree's (nothing stands between the phone and the
+target): its depth is a mismatch and is rejected, the part kept for the fallbacks.
+
+The range was chosen on 13 tuning trees (sim pairs --seed 9001, shipped detector;
+`python -m applepheno.bench.depth_agreement`): the canopy depth is its front, and the target's true stem
+lies at 1.10-1.29 x it; the matched depths of the target's own parts at 1.02 (p5) to 1.59 (p99) x; those
+of other trees' parts inside the box at a median of 2.57 x (p5 1.38: neighbours in the same row, which
+depth cannot tell apart). On those trees the check left every phenotype's MAPE within 0.02 points.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from applepheno.device.measure.phenotypes import ObjectDepth
 from applepheno.device.stereo.dense import DenseDisparity, near_mode_disparity
@@ -29,13 +35,14 @@ class TargetDepth:
     share: float  # the cells of the canopy region at that depth
     box_main_px: tuple[float, float, float, float] | None
     dropped: list[dict] = field(default_factory=list)
+    depth_rejected: list[dict] = field(default_factory=list)
     agree_range: tuple[float, float] = AGREE_RANGE
 
     def as_dict(self) -> dict:
         return {"box_main_px": None if self.box_main_px is None else [round(v, 1) for v in self.box_main_px],
                 "canopy_depth_mm": None if self.depth_mm is None else round(self.depth_mm, 1),
                 "canopy_share": round(self.share, 3), "agree_range": list(self.agree_range),
-                "dropped": self.dropped}
+                "dropped": self.dropped, "depth_rejected": self.depth_rejected}
 
 
 def canopy_depth_mm(dense: DenseDisparity, tree_box_virtual: tuple[float, float, float, float]
@@ -63,10 +70,17 @@ def parts_at_target_depth(objects: list[ObjectDepth], tree: ObjectDepth | None, 
     kept = []
     for o in objects:
         inside = o is not tree and x1 <= o.center[0] <= x2 and y1 <= o.center[1] <= y2
-        if inside and o.depth_mm is not None and not lo <= o.depth_mm / depth <= hi:
+        ratio = None if o.depth_mm is None else o.depth_mm / depth
+        if inside and ratio is not None and ratio > hi:
+            # behind the target: a tree of the next row seen through the canopy
             target.dropped.append({"index": o.index, "class": o.cls_name, "depth_mm": round(o.depth_mm, 1),
-                                   "why": f"at {o.depth_mm / 1000:.2f} m, {o.depth_mm / depth:.2f} x the target "
-                                          f"canopy's {depth / 1000:.2f} m (allowed {lo:g}-{hi:g} x)"})
+                                   "why": f"at {o.depth_mm / 1000:.2f} m, {ratio:.2f} x the target canopy's "
+                                          f"{depth / 1000:.2f} m (allowed {lo:g}-{hi:g} x): behind the target"})
             continue
+        if inside and ratio is not None and ratio < lo:
+            # nothing stands between the phone and the target: a depth this near is a mismatch of the part
+            target.depth_rejected.append({"index": o.index, "class": o.cls_name, "depth_mm": round(o.depth_mm, 1),
+                                          "why": f"{ratio:.2f} x the target canopy's depth: a mismatch"})
+            o = replace(o, depth_mm=None, match_reason="nearer than the target canopy (dense map)")
         kept.append(o)
     return kept, target

@@ -119,27 +119,26 @@ def dense_disparity(main_virtual: np.ndarray, uw_virtual: np.ndarray, baseline_d
     return DenseDisparity(disp, step, (x1, y1), float(focal_px), float(baseline_mm), float(offset_px))
 
 
-def near_mode_disparity(values_px: np.ndarray, bin_px: float = 0.25, min_share: float = 0.25,
+def near_mode_disparity(values_px: np.ndarray, window: float = 0.15, min_share: float = 0.08,
                         min_cells: int = 40) -> tuple[float | None, float]:
-    """The nearest well-supported disparity of a region: (disparity, its share of the region's cells).
+    """The nearest well-supported disparity of a region: (disparity, the share of cells within +-window of it).
 
-    A target tree's box holds its canopy and, through the gaps, the rows behind. The canopy is the nearest
-    histogram peak holding at least min_share of the highest peak's count, which a sparse young canopy
-    (whose box is mostly background) still passes and isolated mismatches do not.
+    A target tree's box holds its canopy and, through the gaps, the rows and the hedge behind, which may fill
+    most of it. The canopy has depth of its own (a crown is about a metre thick), so support is counted in a
+    window of +-15 % of depth around each candidate, and the canopy is the nearest peak of that support that
+    holds at least min_share of the region. Wires and stray mismatches nearer than the tree hold far less.
     """
     v = np.asarray(values_px, dtype=float)
-    v = v[np.isfinite(v)]
+    v = np.sort(v[np.isfinite(v) & (v > 0)])
     if v.size < min_cells:
         return None, 0.0
-    lo, hi = float(v.min()), float(v.max())
-    nb = max(1, int(math.ceil((hi - lo) / bin_px)) + 1)
-    counts, edges = np.histogram(v, bins=nb, range=(lo, lo + nb * bin_px))
-    smooth = np.convolve(counts, np.ones(3), mode="same")
-    peaks = [i for i in range(nb) if smooth[i] >= smooth[max(0, i - 1)] and smooth[i] >= smooth[min(nb - 1, i + 1)]
-             and smooth[i] > 0]
-    top = max(smooth[i] for i in peaks)
-    near = max(i for i in peaks if smooth[i] >= min_share * top)
-    centre = 0.5 * (edges[near] + edges[near + 1])
-    # refine: the median of the values within one bin of the peak
-    sel = v[np.abs(v - centre) <= 1.5 * bin_px]
+    lv = np.log(v)
+    grid = np.arange(lv[0], lv[-1] + 0.01, 0.01)
+    support = (np.searchsorted(lv, grid + window, "right") - np.searchsorted(lv, grid - window, "left")) / v.size
+    peaks = [i for i in range(grid.size) if support[i] >= min_share
+             and support[i] >= support[max(0, i - 1)] and support[i] >= support[min(grid.size - 1, i + 1)]]
+    if not peaks:
+        return None, float(support.max())
+    g = grid[max(peaks)]
+    sel = v[np.abs(lv - g) <= window]
     return float(np.median(sel)), float(sel.size / v.size)
