@@ -44,6 +44,8 @@ class BatchSettings:
     trunk_method: str = "box-solve"
     tree_depth: str = "trunk"
     tree_top: str = "stereo"
+    tree_base: str = "stereo"
+    depth_check: bool = True
     graft_width: str = "narrower"
     calib: str | None = None
     self_calibrate: bool = False
@@ -126,6 +128,7 @@ def worker_tools(settings: BatchSettings):
         return cached[1], cached[2]
     from applepheno.device.detect.detector import load_detector
     from applepheno.device.measure.phenotypes import MeasureOptions
+    from applepheno.device.measure.target import AGREE_RANGE
     from applepheno.device.pipeline import PipelineOptions
 
     if settings.int8:
@@ -149,8 +152,10 @@ def worker_tools(settings: BatchSettings):
         calibration = load_calibration(settings.calib)
     opts = PipelineOptions(mode=settings.mode, use_capture=settings.use_capture, calibration=calibration,
                            self_calibrate=settings.self_calibrate,
+                           target_agree_range=AGREE_RANGE if settings.depth_check else None,
                            measure=MeasureOptions(trunk_method=settings.trunk_method, tree_depth=settings.tree_depth,
-                                                  graft_width=settings.graft_width, tree_top=settings.tree_top))
+                                                  graft_width=settings.graft_width, tree_top=settings.tree_top,
+                                                  tree_base=settings.tree_base))
     _LOCAL.tools = (settings, detector, opts)
     return detector, opts
 

@@ -42,6 +42,12 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tree-top", choices=["stereo", "box"], default="stereo",
                         help="tree height's top: the first row of the whole-tree box at the stem's disparity "
                              "(default) or the box's own top")
+    parser.add_argument("--tree-base", choices=["stereo", "box"], default="stereo",
+                        help="tree height's bottom: where the stem meets the ground plane of the pair (default; the "
+                             "box's bottom where the disparities are too coarse) or the whole-tree box's bottom")
+    parser.add_argument("--no-depth-check", action="store_true",
+                        help="keep parts of the target box that are not at the target tree's depth (by default they "
+                             "are dropped, see the per-tree JSON's 'target')")
     parser.add_argument("--graft-width", choices=["narrower", "box", "edges"], default="narrower",
                         help="ground diameter from the graft box's width, the silhouette edges, or the narrower "
                              "of the two (default: both err wide with a detector)")
@@ -94,7 +100,8 @@ def _settings(args: argparse.Namespace):
     return BatchSettings(
         model=str(args.model), backend=args.backend, int8=str(args.int8) if args.int8 else None, threads=threads,
         conf=args.conf, nms=args.nms, trunk_stack=args.trunk_stack, mode=args.mode, trunk_method=args.trunk_method,
-        tree_depth=args.tree_depth, tree_top=args.tree_top, graft_width=args.graft_width,
+        tree_depth=args.tree_depth, tree_top=args.tree_top, tree_base=args.tree_base,
+        depth_check=not args.no_depth_check, graft_width=args.graft_width,
         calib=str(args.calib) if args.calib else None, self_calibrate=args.self_calibrate,
         use_capture=not args.no_capture, phone=args.phone, baseline_mm=args.baseline_mm,
         overlay=args.overlay is not None)
