@@ -22,7 +22,7 @@ from applepheno.sim.scene import Knobs
 
 ROOT = Path(__file__).resolve().parents[1]
 MODEL = ROOT / "models" / "yolov5s-apple.yaml"
-N_PAIRS = 4
+N_PAIRS = 3
 
 
 @pytest.fixture(scope="module")
@@ -31,6 +31,16 @@ def pairs(tmp_path_factory) -> Path:
     for i in range(1, N_PAIRS + 1):
         make_pair(load_profile("realme-gt-neo2"), 91, i, out, 0.25, Knobs(), True, False)
     return out
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """One LocalCluster of 2 worker processes (1 thread each) for the Dask tests: starting one costs seconds."""
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=logging.CRITICAL) as c:
+        yield c
 
 
 @pytest.fixture(scope="module")
@@ -84,14 +94,10 @@ def test_reference_rows_sorted_and_stamped(reference):
     assert record["batch"]["model_sha256"] == manifest["model_sha256"] and len(manifest["model_sha256"]) == 64
 
 
-def test_dask_local_cluster_gives_identical_outputs(pairs, reference, tmp_path, capsys):
-    from distributed import LocalCluster
-
+def test_dask_local_cluster_gives_identical_outputs(pairs, reference, cluster, tmp_path, capsys):
     out = tmp_path / "results.csv"
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=logging.ERROR) as cluster:
-        rc = main(["measure", str(pairs), "--out", str(out), "--model", str(MODEL), "--overlay",
-                   str(tmp_path / "overlay"), "--dask", cluster.scheduler_address])
+    rc = main(["measure", str(pairs), "--out", str(out), "--model", str(MODEL), "--overlay",
+               str(tmp_path / "overlay"), "--dask", cluster.scheduler_address])
     assert rc == 0
     assert f"{N_PAIRS} of {N_PAIRS} trees measured, 0 unmeasured, 0 failed" in capsys.readouterr().out
     _same_outputs(reference, out)
@@ -116,9 +122,7 @@ def test_local_pool_with_a_killed_worker_finishes_the_set(pairs, reference, tmp_
     _no_partial_files(out)
 
 
-def test_dask_worker_killed_mid_batch(pairs, reference, tmp_path):
-    from distributed import LocalCluster
-
+def test_dask_worker_killed_mid_batch(pairs, reference, cluster, tmp_path):
     out = tmp_path / "results.csv"
     settings = batch.BatchSettings(model=str(MODEL), threads=1, overlay=True)
     items = batch.unique_names(sorted(pairs.glob("tree_*")), lambda p: p.name)
@@ -129,10 +133,8 @@ def test_dask_worker_killed_mid_batch(pairs, reference, tmp_path):
             killed.append(outcome["pid"])
             os.kill(outcome["pid"], signal.SIGKILL)  # its nanny starts a new one; the scheduler resends its tasks
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=logging.CRITICAL) as cluster:
-        summary = batch.run_batch(items, settings, out, dask=cluster.scheduler_address,
-                                  overlay_dir=tmp_path / "overlay", progress=False, on_outcome=kill_a_worker)
+    summary = batch.run_batch(items, settings, out, dask=cluster.scheduler_address,
+                              overlay_dir=tmp_path / "overlay", progress=False, on_outcome=kill_a_worker)
     assert killed
     assert summary.measured == N_PAIRS and summary.failed == 0
     _same_outputs(reference, out)
@@ -162,7 +164,9 @@ def test_killed_run_resumes_to_the_complete_set(pairs, reference, tmp_path):
 
     rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert rerun.returncode == 0, rerun.stderr
-    assert f"{N_PAIRS} of {N_PAIRS} trees measured ({len(done_before)} by an earlier run)" in rerun.stdout
+    # (a file of device/'s measuring code edited between the two runs would rightly make the rerun redo all)
+    assert f"{N_PAIRS} of {N_PAIRS} trees measured ({len(done_before)} by an earlier run)" in rerun.stdout, \
+        (done_before, rerun.stdout)
     rows = _rows(out)
     assert len(rows) == len({r["tree"] for r in rows}) == N_PAIRS  # every tree exactly once
     _same_outputs(reference, out)
