@@ -14,8 +14,9 @@ ultra-wide distortion for all, capture.json written) and a far-scene calibration
                                --self-calibrate
     D  profiled, per pair      --no-capture --self-calibrate: every angle from the pair itself
     E  EXIF-only, per pair     as C without --calib: the focal ratio and every angle from the pair itself
-    F  EXIF-only, per pair,    as E with the ultra-wide's FocalLengthIn35mmFilm one millimetre longer (16 ->
-       35 mm + 1               17 mm for the Realme, rounded the other way): the rounding must not decide
+    F  EXIF-only, per pair,    as E with the ultra-wide's FocalLengthIn35mmFilm one millimetre longer (17 mm
+       35 mm + 1               for the Realme's 15.7: its pixel focal 8 % long, more than any rounding): the
+                               rounding must not decide whether a pair is measured
     G  EXIF-only, plain        Make/Model hidden, --baseline-mm, nothing estimated (what happened before)
 
 C - A is the must-show (issue 20): a phone without a profile and one calibration capture, against the

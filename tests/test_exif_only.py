@@ -112,14 +112,14 @@ def test_rewrite_exif_keeps_the_pixels(sim_pair, tmp_path):
 
 @pytest.mark.parametrize("uw_35mm_delta", [0, 1])
 def test_unknown_phone_is_measured_with_the_focal_ratio_from_features(sim_pair, tmp_path, uw_35mm_delta):
-    """Per pair: the focal ratio within 0.2 %, whether the 35 mm value was rounded down (16) or up (17)."""
+    """Per pair: the focal ratio within 0.2 %, with the 35 mm value as written (16 for 15.7) or 1 mm longer."""
     hidden = tmp_path / "hidden"
     exif_only_copy(sim_pair, hidden, uw_35mm_delta=uw_35mm_delta)
     assert not (hidden / "capture.json").exists()
     vfsf_true = _vfsf_true(sim_pair)
     pair = read_pair(hidden, baseline_mm=12.0)
     assert pair.source == "exif-only" and pair.phone is None
-    assert abs(pair.vfsf / vfsf_true - 1) > 0.01  # the 35 mm rounding: 1.9 % off (over 6 % with +1 mm)
+    assert abs(pair.vfsf / vfsf_true - 1) > 0.01  # the 35 mm rounding: 1.9 % off (8 % with +1 mm)
 
     result = run_pair(hidden, OracleDetector(sim_pair / "truth.json"), PipelineOptions(self_calibrate=True),
                       baseline_mm=12.0)
