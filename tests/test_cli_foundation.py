@@ -92,8 +92,9 @@ def test_pair_show_swapped_and_exif_only(capsys, tmp_path):
 
 
 def test_pair_show_digital_zoom_warning(capsys):
+    # both landscape (Orientation 1): a pair the reader accepts (the J3 photo is portrait, see test_pair.py)
     rc, out, _ = _run(capsys, "pair", "show", str(SHARED / "data" / "exif" / "iphone_hdr_NO.jpg"),
-                      str(ME / "Samsung SM-J327T1.jpg"), "--baseline-mm", "10")
+                      str(ME / "Samsung SM-G935L (Galaxy S7 Edge).jpg"), "--baseline-mm", "10")
     assert rc == 0 and "warning:    iphone_hdr_NO.jpg: 35 mm value includes digital zoom" in out
 
 
