@@ -70,3 +70,23 @@ def test_fallback_values_are_checked_too():
     check_phenotypes(phen)
     assert phen.trunk_diameter.flag == "implausible:trunk_diameter"
     assert phen.trunk_diameter.detail["plausibility"]["flag_was"] == "fallback:graft/2.18"
+
+
+def _result(phen: Phenotypes) -> dict:
+    return {"phenotypes": phen.as_dict(), "flags": [], "geometry_source": "profile", "rectification": "capture.json"}
+
+
+def test_quality_says_good_only_when_all_five_are_measured_and_plausible():
+    from applepheno.device.measure.results import quality, tree_row
+
+    phen = _tree(fruits=((70.0, 66.0), (72.0, 70.0)))
+    check_phenotypes(phen)
+    assert quality(_result(phen)) == "good"
+    phen = _tree(trunk=1.26, ground=2.74, incl=85.0, fruits=((70.0, 66.0), (203.0, 190.0)))
+    check_phenotypes(phen)
+    phen.tree_height.flag = "fallback:depth-of-fruit#3"
+    q = quality(_result(phen))
+    assert q == "check: trunk implausible, ground implausible, height fallback, fruit 1 of 2 implausible"
+    row = tree_row("t", _result(phen))
+    assert row["quality"] == q
+    assert row["fruit_horizontal_mean_mm"] == "70.00" and row["n_fruit_measured"] == 1  # the 203 mm one left out

@@ -18,7 +18,7 @@ TREE_COLUMNS = [
     "trunk_diameter_mm", "trunk_diameter_flag", "ground_diameter_mm", "ground_diameter_flag",
     "tree_height_mm", "tree_height_flag", "tree_depth_mm", "tree_depth_source", "inclination_deg",
     "n_fruit", "fruit_horizontal_mean_mm", "fruit_vertical_mean_mm", "n_fruit_measured",
-    "flags",
+    "quality", "flags",
 ]  # no timings: the CSV is the same file however a batch was run (each tree's JSON has timings_ms)
 FRUIT_COLUMNS = ["tree", "fruit", "x1", "y1", "x2", "y2", "horizontal_mm", "vertical_mm", "depth_mm", "flag"]
 
@@ -60,12 +60,41 @@ def tree_status(result: dict) -> str:
     return "unmeasured"
 
 
+def quality(result: dict) -> str:
+    """One word for a tree: "good" when all five phenotypes are measured and plausible, else what is not.
+
+    e.g. "check: trunk fallback, ground implausible, fruit none measured".
+    """
+    ph = result["phenotypes"]
+    notes = []
+    for key, name in (("trunk_diameter", "trunk"), ("ground_diameter", "ground"), ("tree_height", "height")):
+        flag = ph[key]["flag"]
+        if ph[key]["value_mm"] is None:
+            notes.append(f"{name} missing")
+        elif flag.startswith("implausible:"):
+            notes.append(f"{name} implausible")
+        elif flag != "measured":
+            notes.append(f"{name} fallback")
+    fruits = ph["fruits"]
+    good = [f for f in fruits if f["horizontal"]["flag"] == "measured" and f["vertical"]["flag"] == "measured"]
+    bad = sum(f["horizontal"]["flag"].startswith("implausible:") or f["vertical"]["flag"].startswith("implausible:")
+              for f in fruits)
+    if not good:
+        notes.append("fruit none measured")
+    if bad:
+        notes.append(f"fruit {bad} of {len(fruits)} implausible")
+    return "good" if not notes else "check: " + ", ".join(notes)
+
+
 def tree_row(name: str, result: dict | None, error: str | None = None) -> dict:
     if result is None:
         return {"tree": name, "status": "failed", "error": error or "", **{c: "" for c in TREE_COLUMNS[3:]}}
     ph = result["phenotypes"]
     fruits = ph["fruits"]
-    measured = [f for f in fruits if f["horizontal"]["value_mm"] is not None]
+    # an implausible fruit keeps its own row in the fruit table, but stays out of the tree's means
+    measured = [f for f in fruits if f["horizontal"]["value_mm"] is not None
+                and not f["horizontal"]["flag"].startswith("implausible:")
+                and not f["vertical"]["flag"].startswith("implausible:")]
 
     def mean(key: str) -> str:
         vals = [f[key]["value_mm"] for f in measured]
@@ -85,7 +114,7 @@ def tree_row(name: str, result: dict | None, error: str | None = None) -> dict:
         "inclination_deg": _fmt(ph["inclination_deg"]),
         "n_fruit": len(fruits), "fruit_horizontal_mean_mm": mean("horizontal"),
         "fruit_vertical_mean_mm": mean("vertical"), "n_fruit_measured": len(measured),
-        "flags": "; ".join(result["flags"]),
+        "quality": quality(result), "flags": "; ".join(result["flags"]),
     }
 
 
