@@ -30,6 +30,7 @@ COLUMNS = [
     ("fruit_horizontal_mean_mm", "fruit h mm", "num", None),
     ("fruit_vertical_mean_mm", "fruit v mm", "num", None),
     ("tree_depth_mm", "depth mm", "num", None),
+    ("quality", "quality", "text", None),
     ("flags", "flags", "text", None),
 ]
 
@@ -177,6 +178,8 @@ def _cell(row: dict, key: str, kind: str, flag_key: str | None) -> str:
     if flag and flag != "measured":
         cls.append("flag")
         title = f" title='{html.escape(flag, quote=True)}'"
+    if key == "quality" and v and v != "good":
+        cls.append("flag")  # "check: ..." says what to look at
     if key == "flags":
         cls.append("flags")
         v = v or row.get("error", "")
