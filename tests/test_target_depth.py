@@ -54,9 +54,10 @@ def test_parts_of_another_row_are_dropped_with_the_reason():
     behind = ObjectDepth(2, "graft", (140, 300, 170, 330), 0.4, 7100.0)  # the next row's, inside the box
     unmatched = ObjectDepth(3, "trunk", (190, 250, 210, 300), 0.7, None)
     outside = ObjectDepth(4, "fruit", (320, 40, 340, 60), 0.9, 9000.0)  # not the target's: left to measure
-    kept, target = parts_at_target_depth([tree, own, behind, unmatched, outside], tree, dense, 1.0)
-    assert target.depth_mm == pytest.approx(3000.0)
-    assert [o.index for o in kept] == [0, 1, 3, 4]
+    fruit = [ObjectDepth(5 + k, "fruit", (150 + 30 * k, 100, 170 + 30 * k, 120), 0.9, 3100.0) for k in range(2)]
+    kept, target = parts_at_target_depth([tree, own, behind, unmatched, outside, *fruit], tree, dense, 1.0)
+    assert target.depth_mm == pytest.approx(3000.0) and target.unconfirmed is None
+    assert [o.index for o in kept] == [0, 1, 3, 4, 5, 6]
     assert [d["index"] for d in target.dropped] == [2] and "2.37 x the target canopy's 3.00 m" in \
         target.dropped[0]["why"]
     assert AGREE_RANGE[0] < 3400 / 3000 < AGREE_RANGE[1] < 7100 / 3000
@@ -67,3 +68,13 @@ def test_without_a_whole_tree_or_a_map_nothing_is_dropped():
     assert parts_at_target_depth(parts, None, _dense_with_canopy(4.0), 1.0)[0] == parts
     tree = ObjectDepth(1, "whole_tree", (0, 0, 400, 400), 0.9, None)
     assert parts_at_target_depth(parts + [tree], tree, None, 1.0)[0] == parts + [tree]
+
+
+def test_a_canopy_no_part_agrees_with_drops_nothing():
+    """A misread map (the P30 bench pair's put the 'canopy' at 0.42 m) must not take the tree's stem away."""
+    dense = _dense_with_canopy(4.0)  # 3 m
+    tree = ObjectDepth(0, "whole_tree", (100, 20, 300, 380), 0.9, None)
+    stem = [ObjectDepth(1 + k, "trunk", (190, 250 + 20 * k, 210, 270 + 20 * k), 0.7, 6500.0) for k in range(4)]
+    kept, target = parts_at_target_depth([tree, *stem], tree, dense, 1.0)
+    assert kept == [tree, *stem] and not target.dropped
+    assert "not trusted (0 of 4 matched parts at it)" in target.unconfirmed

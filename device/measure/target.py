@@ -26,6 +26,8 @@ from applepheno.device.measure.phenotypes import ObjectDepth
 from applepheno.device.stereo.dense import DenseDisparity, near_mode_disparity
 
 AGREE_RANGE = (0.7, 1.7)  # a part's depth / the target canopy's depth
+MIN_CONFIRMING = 3  # matched parts at the canopy's depth it takes to trust the canopy depth
+NEAREST_CANOPY_MM = 800.0  # nearer than this no tree fits the frame (docs/plausibility.md, depth)
 CANOPY_FRACTION = 0.75  # the box's upper part: its bottom holds the ground at the tree's foot, which is nearer
 
 
@@ -36,13 +38,14 @@ class TargetDepth:
     box_main_px: tuple[float, float, float, float] | None
     dropped: list[dict] = field(default_factory=list)
     depth_rejected: list[dict] = field(default_factory=list)
+    unconfirmed: str | None = None
     agree_range: tuple[float, float] = AGREE_RANGE
 
     def as_dict(self) -> dict:
         return {"box_main_px": None if self.box_main_px is None else [round(v, 1) for v in self.box_main_px],
                 "canopy_depth_mm": None if self.depth_mm is None else round(self.depth_mm, 1),
                 "canopy_share": round(self.share, 3), "agree_range": list(self.agree_range),
-                "dropped": self.dropped, "depth_rejected": self.depth_rejected}
+                "dropped": self.dropped, "depth_rejected": self.depth_rejected, "unconfirmed": self.unconfirmed}
 
 
 def canopy_depth_mm(dense: DenseDisparity, tree_box_virtual: tuple[float, float, float, float]
@@ -67,6 +70,15 @@ def parts_at_target_depth(objects: list[ObjectDepth], tree: ObjectDepth | None, 
         return objects, target
     x1, y1, x2, y2 = tree.box
     lo, hi = agree_range
+    inside = [o for o in objects if o is not tree and o.depth_mm is not None
+              and x1 <= o.center[0] <= x2 and y1 <= o.center[1] <= y2]
+    confirming = sum(lo <= o.depth_mm / depth <= hi for o in inside)
+    # A canopy no part of the tree agrees with is a misread map (sky clamped at the search range's end, say):
+    # then nothing is dropped on its word.
+    if depth < NEAREST_CANOPY_MM or confirming < min(MIN_CONFIRMING, len(inside)):
+        target.unconfirmed = (f"canopy depth {depth / 1000:.2f} m not trusted ({confirming} of {len(inside)} "
+                              "matched parts at it)")
+        return objects, target
     kept = []
     for o in objects:
         inside = o is not tree and x1 <= o.center[0] <= x2 and y1 <= o.center[1] <= y2

@@ -113,6 +113,8 @@ def dense_disparity(main_virtual: np.ndarray, uw_virtual: np.ndarray, baseline_d
     raw = sgbm.compute(left, right)
     disp = raw.astype(np.float32) / 16.0
     disp[raw < lo * 16] = np.nan
+    # at either end of the search range SGBM clamps what it could not resolve (sky, blank walls): not a depth
+    disp[(raw <= lo * 16) | (raw >= (lo + n - 1) * 16)] = np.nan
     # the leftmost n columns can only match outside the right image: SGBM leaves them unreliable
     disp[:, : lo + n] = np.nan
     disp = _unturn(disp, transpose, mirror) * step
