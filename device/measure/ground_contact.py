@@ -47,8 +47,8 @@ def fit_ground_plane(dense: DenseDisparity, tree_box: tuple[float, float, float,
     x1, y1, x2, y2 = tree_box
     rows, cols = dense.cells((dense.origin_px[0], y1 + LOWER_FROM * (y2 - y1), 1e9, 1e9))
     d = dense.disparity_px[rows, cols]
-    ys = dense.origin_px[1] + dense.step * np.arange(rows.start, rows.stop)[:, None] + 0.0 * d
-    xs = dense.origin_px[0] + dense.step * np.arange(cols.start, cols.stop)[None, :] + 0.0 * d
+    ys = np.broadcast_to(dense.origin_px[1] + dense.step * np.arange(rows.start, rows.stop)[:, None], d.shape)
+    xs = np.broadcast_to(dense.origin_px[0] + dense.step * np.arange(cols.start, cols.stop)[None, :], d.shape)
     keep = np.isfinite(d) & (np.abs(xs - stem_x_px) > STEM_BAND * (x2 - x1))
     x, y, v = xs[keep], ys[keep], d[keep]
     if v.size < MIN_CELLS:

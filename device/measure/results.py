@@ -13,6 +13,8 @@ import os
 import tempfile
 from pathlib import Path
 
+from applepheno.device.measure.plausibility import is_implausible
+
 TREE_COLUMNS = [
     "tree", "status", "error", "phone", "geometry_source", "rectification",
     "trunk_diameter_mm", "trunk_diameter_flag", "ground_diameter_mm", "ground_diameter_flag",
@@ -60,6 +62,10 @@ def tree_status(result: dict) -> str:
     return "unmeasured"
 
 
+def _fruit_implausible(fruit: dict) -> bool:
+    return is_implausible(fruit["horizontal"]["flag"]) or is_implausible(fruit["vertical"]["flag"])
+
+
 def quality(result: dict) -> str:
     """One word for a tree: "good" when all five phenotypes are measured and plausible, else what is not.
 
@@ -71,14 +77,13 @@ def quality(result: dict) -> str:
         flag = ph[key]["flag"]
         if ph[key]["value_mm"] is None:
             notes.append(f"{name} missing")
-        elif flag.startswith("implausible:"):
+        elif is_implausible(flag):
             notes.append(f"{name} implausible")
         elif flag != "measured":
             notes.append(f"{name} fallback")
     fruits = ph["fruits"]
     good = [f for f in fruits if f["horizontal"]["flag"] == "measured" and f["vertical"]["flag"] == "measured"]
-    bad = sum(f["horizontal"]["flag"].startswith("implausible:") or f["vertical"]["flag"].startswith("implausible:")
-              for f in fruits)
+    bad = sum(_fruit_implausible(f) for f in fruits)
     if not good:
         notes.append("fruit none measured")
     if bad:
@@ -92,9 +97,7 @@ def tree_row(name: str, result: dict | None, error: str | None = None) -> dict:
     ph = result["phenotypes"]
     fruits = ph["fruits"]
     # an implausible fruit keeps its own row in the fruit table, but stays out of the tree's means
-    measured = [f for f in fruits if f["horizontal"]["value_mm"] is not None
-                and not f["horizontal"]["flag"].startswith("implausible:")
-                and not f["vertical"]["flag"].startswith("implausible:")]
+    measured = [f for f in fruits if f["horizontal"]["value_mm"] is not None and not _fruit_implausible(f)]
 
     def mean(key: str) -> str:
         vals = [f[key]["value_mm"] for f in measured]

@@ -70,8 +70,11 @@ def parts_at_target_depth(objects: list[ObjectDepth], tree: ObjectDepth | None, 
         return objects, target
     x1, y1, x2, y2 = tree.box
     lo, hi = agree_range
-    inside = [o for o in objects if o is not tree and o.depth_mm is not None
-              and x1 <= o.center[0] <= x2 and y1 <= o.center[1] <= y2]
+
+    def part(o: ObjectDepth) -> bool:  # a matched part of the target: inside its box
+        return o is not tree and o.depth_mm is not None and x1 <= o.center[0] <= x2 and y1 <= o.center[1] <= y2
+
+    inside = [o for o in objects if part(o)]
     confirming = sum(lo <= o.depth_mm / depth <= hi for o in inside)
     # A canopy no part of the tree agrees with is a misread map (sky clamped at the search range's end, say):
     # then nothing is dropped on its word.
@@ -81,15 +84,14 @@ def parts_at_target_depth(objects: list[ObjectDepth], tree: ObjectDepth | None, 
         return objects, target
     kept = []
     for o in objects:
-        inside = o is not tree and x1 <= o.center[0] <= x2 and y1 <= o.center[1] <= y2
-        ratio = None if o.depth_mm is None else o.depth_mm / depth
-        if inside and ratio is not None and ratio > hi:
+        ratio = o.depth_mm / depth if part(o) else None
+        if ratio is not None and ratio > hi:
             # behind the target: a tree of the next row seen through the canopy
             target.dropped.append({"index": o.index, "class": o.cls_name, "depth_mm": round(o.depth_mm, 1),
                                    "why": f"at {o.depth_mm / 1000:.2f} m, {ratio:.2f} x the target canopy's "
                                           f"{depth / 1000:.2f} m (allowed {lo:g}-{hi:g} x): behind the target"})
             continue
-        if inside and ratio is not None and ratio < lo:
+        if ratio is not None and ratio < lo:
             # nothing stands between the phone and the target: a depth this near is a mismatch of the part
             target.depth_rejected.append({"index": o.index, "class": o.cls_name, "depth_mm": round(o.depth_mm, 1),
                                           "why": f"{ratio:.2f} x the target canopy's depth: a mismatch"})

@@ -112,8 +112,8 @@ def dense_disparity(main_virtual: np.ndarray, uw_virtual: np.ndarray, baseline_d
                                  speckleWindowSize=100, speckleRange=2, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
     raw = sgbm.compute(left, right)
     disp = raw.astype(np.float32) / 16.0
-    disp[raw < lo * 16] = np.nan
-    # at either end of the search range SGBM clamps what it could not resolve (sky, blank walls): not a depth
+    # below the range is SGBM's "no match"; at either end of it SGBM clamps what it could not resolve
+    # (sky, blank walls): neither is a depth
     disp[(raw <= lo * 16) | (raw >= (lo + n - 1) * 16)] = np.nan
     # the leftmost n columns can only match outside the right image: SGBM leaves them unreliable
     disp[:, : lo + n] = np.nan
