@@ -106,6 +106,8 @@ def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_dep
             shade = (0.93 if lt.sunny else 0.8) - 0.12 * np.clip(c, 0, 2)
             for k in range(3):
                 rgb[..., k] += (shade - rgb[..., k]) * dens
+        if st.hail_net_opacity > 0 and (dy < 0).any():
+            _hail_net(rgb, st, dx, dy, dz, (cx, cy, cz), gy, cam.focal_px, lt.ambient)
 
         # Far hedge: a foliage wall on the plane Z = hedge_z, textured in its (x, height) coordinates.
         th = (scene.hedge_z_mm - cz) / np.maximum(dz, 1e-6)
@@ -167,6 +169,37 @@ def _background_pass(scene: Scene, cam: ViewCamera, out_rgb: np.ndarray, out_dep
         out_depth[y0:y1] = depth
 
 
+def _hail_net(rgb: np.ndarray, st: Style, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray,
+              center_mm: tuple[float, float, float], ground_y_mm: float, focal_px: float, ambient: float) -> None:
+    """A hail net: a flat mesh hail_net_height_mm above the ground, blended over the sky in place.
+
+    Only sky pixels are behind it (the hedge and every tree stay below the net; the ground is below the
+    camera), and everything drawn later covers it. Where a pixel spans less than half a mesh the threads
+    show, with edges smoothed over one pixel; further away the net is a uniform veil of its opacity, and
+    near the horizon a ray crosses the threads obliquely, so the veil thickens there.
+    """
+    cx, cy, cz = center_mm
+    up = dy < -1e-6
+    t = (ground_y_mm - st.hail_net_height_mm - cy) / np.where(up, dy, -1e-6)  # ray length to the net plane
+    nx, nz = cx + t * dx, cz + t * dz
+    mesh = np.float32(st.hail_net_mesh_mm)
+    pix = np.maximum(t / np.float32(focal_px) / mesh, np.float32(1e-4))  # one pixel's footprint, in meshes
+    thread = np.float32(0.12)  # half the thread width, in meshes: 1 - 0.76^2 = 42 % cover when unresolved
+    cover_far = np.float32(1.0 - (1.0 - 2.0 * thread) ** 2)
+    u, v = nx / mesh, nz / mesh
+    du = np.abs(u - np.round(u))
+    dv = np.abs(v - np.round(v))
+    on = np.clip((thread - np.minimum(du, dv)) / pix + 0.5, 0.0, 1.0)
+    resolved = np.clip(0.5 / pix - 0.5, 0.0, 1.0)
+    near = (1.0 - resolved) + resolved * on / cover_far
+    elev = np.clip(-dy / np.sqrt(dx * dx + dy * dy + dz * dz), 0.05, 1.0)
+    alpha = 1.0 - (1.0 - np.clip(st.hail_net_opacity * near, 0.0, 0.98)) ** (1.0 / elev ** 0.5)
+    alpha = np.where(up, alpha, 0.0).astype(np.float32)
+    lit = 0.55 + 0.45 * min(1.0, ambient / 0.6)  # lit by the sky from above, seen from below
+    for k in range(3):
+        rgb[..., k] += (np.float32(st.hail_net_rgb[k] * lit) - rgb[..., k]) * alpha
+
+
 def _ground_fine(gx: np.ndarray, gz: np.ndarray, footprint_mm: np.ndarray,
                  weight: np.ndarray | None = None, style: Style = DEFAULT) -> np.ndarray:
     """Fine ground texture (grass blades, soil grain, pebbles) as a brightness gain; it fades where a pixel
@@ -189,9 +222,10 @@ def _shadow_map(scene: Scene) -> tuple[np.ndarray, tuple[float, float, float]]:
     m = np.ones((nz, nx), np.float32)
     lt = scene.light
     if not lt.sunny:
-        strength, off = 0.25, np.zeros(2)  # overcast: a faint ambient-occlusion pool under each tree
+        # overcast: a faint ambient-occlusion pool under each tree
+        strength, off = scene.style.overcast_shadow_strength, np.zeros(2)
     else:
-        strength = 0.55
+        strength = scene.style.sun_shadow_strength
         s = lt.sun_dir
         # Crown centre ~1.6 m up, its shadow falls away from the sun.
         off = -np.array([s[0], s[2]]) / max(-s[1], 0.2) * 1600.0

@@ -115,8 +115,10 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
 def cmd_preview(args: argparse.Namespace) -> int:
     from applepheno.sim.preview import write_preview
+    from applepheno.sim.randomise import RANDOM
 
-    styles = [get_style(name.strip()) for name in args.style.split(",")]
+    # "random" stays a name: each of its scenes draws its own look (sim/randomise.py)
+    styles = [name.strip() if name.strip() == RANDOM else get_style(name.strip()) for name in args.style.split(",")]
     path = write_preview(Path(args.out), args.scenes, args.seed, args.width, styles)
     print(f"wrote {path}")
     return 0
@@ -124,6 +126,7 @@ def cmd_preview(args: argparse.Namespace) -> int:
 
 STYLE_HELP = ("look of the orchard (docs/sim_styles.md): default (what the detector is trained on), or heldout "
               "(the out-of-distribution test look: never train or tune on it)")
+DATASET_STYLE_HELP = STYLE_HELP[:-1] + "), or random (a look per image drawn from its seed, for training)"
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -181,7 +184,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--out", required=True)
     d.add_argument("--imgsz", type=int, default=640, help="long side of each image, px")
-    d.add_argument("--style", choices=list(STYLES), default="default", help=STYLE_HELP)
+    d.add_argument("--style", choices=[*STYLES, "random"], default="default", help=DATASET_STYLE_HELP)
     d.add_argument("--workers", type=int, default=1)
     d.set_defaults(func=cmd_dataset)
 
@@ -191,5 +194,6 @@ def register(parser: argparse.ArgumentParser) -> None:
     v.add_argument("--seed", type=int, default=7)
     v.add_argument("--width", type=int, default=360, help="width of each scene tile, px")
     v.add_argument("--style", default="default",
-                   help=f"look of the orchard, or several separated by commas (one row each): {', '.join(STYLES)}")
+                   help="look of the orchard, or several separated by commas (one row each): "
+                        f"{', '.join([*STYLES, 'random'])} (random: training images, a look per scene)")
     v.set_defaults(func=cmd_preview)

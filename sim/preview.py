@@ -10,7 +10,7 @@ import numpy as np
 from applepheno.device.capture.profiles import list_profiles, load_profile
 from applepheno.sim.pairs import atomic_write, pair_scene, render_pair
 from applepheno.sim.scene import style_knobs
-from applepheno.sim.styles import DEFAULT, Style
+from applepheno.sim.styles import DEFAULT, HELDOUT_SEEDS, Style
 
 COLORS = {0: (255, 60, 60), 1: (60, 140, 255), 2: (40, 230, 40), 3: (255, 220, 0)}  # RGB per class
 
@@ -68,23 +68,77 @@ def contact_sheet(n: int = 4, seed: int = 7, width_px: int = 360, style: Style =
     return np.concatenate(row, axis=1)
 
 
-def style_sheets(n: int, seed: int, width_px: int, styles: list[Style]) -> np.ndarray:
+def random_lines(img) -> list[str]:
+    """A few words on one random-look image's draw (sim/randomise.py)."""
+    st, k = img.style, img.knobs
+    net = f"net {st.hail_net_opacity:.2f}" if st.hail_net_opacity else "no net"
+    return [
+        f"{img.phone}  seed {img.seed[0]},{img.seed[1]}",
+        f"{'sun' if img.sunny else 'overcast'}  {net}  fruit {img.cultivar}",
+        f"trunk {st.trunk_diameter_range_mm[0]:.0f}-{st.trunk_diameter_range_mm[1]:.0f} mm  "
+        f"graft {st.graft_height_range_mm[0]:.0f}-{st.graft_height_range_mm[1]:.0f} mm",
+        f"camera {st.camera_height_range_mm[0] / 1000:.1f}-{st.camera_height_range_mm[1] / 1000:.1f} m up, "
+        f"focal x{st.focal_scale:.2f}",
+        f"blur {k.lens_blur_px:.1f} px  noise {k.noise_sigma:.1f}  jpeg {k.jpeg_quality}",
+    ]
+
+
+def random_sheet(n: int = 4, seed: int = 7, width_px: int = 360) -> np.ndarray:
+    """n training images of the random look (each its own draw), labels drawn, its draw written under it."""
+    from applepheno.sim.dataset import render_training_image
+    from applepheno.sim.randomise import RANDOM
+
+    if seed in HELDOUT_SEEDS:
+        from applepheno.errors import UserError
+
+        raise UserError(f"--seed {seed}: seeds {HELDOUT_SEEDS.start}-{HELDOUT_SEEDS.stop - 1} are reserved for "
+                        "held-out test pairs (docs/sim_styles.md)")
+    tiles = []
+    for i in range(n):
+        # Portrait 3:4: a long side of 4/3 the tile's width fills it.
+        img = render_training_image([seed, i + 1], round(width_px * 4 / 3), style=RANDOM)
+        f = width_px / img.rgb.shape[1]
+        rgb = cv2.resize(img.rgb, (width_px, round(img.rgb.shape[0] * f)), interpolation=cv2.INTER_AREA)
+        rgb = draw_labels(rgb, [{"cls": lb.cls, "box_px": [v * f for v in lb.box]} for lb in img.labels])
+        text = np.full((100, width_px, 3), 255, np.uint8)
+        for k, line in enumerate(random_lines(img)):
+            cv2.putText(text, line, (5, 16 + 18 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (0, 0, 0), 1, cv2.LINE_AA)
+        tiles.append(np.concatenate([rgb, text], axis=0))
+    return _row(tiles, width_px)
+
+
+def _row(tiles: list[np.ndarray], width_px: int) -> np.ndarray:
+    h = max(t.shape[0] for t in tiles)
+    tiles = [np.concatenate([t, np.full((h - t.shape[0], width_px, 3), 255, np.uint8)]) for t in tiles]
+    gap = np.full((h, 6, 3), 255, np.uint8)
+    row = [tiles[0]]
+    for t in tiles[1:]:
+        row += [gap, t]
+    return np.concatenate(row, axis=1)
+
+
+def _sheet(n: int, seed: int, width_px: int, style: Style | str) -> np.ndarray:
+    return random_sheet(n, seed, width_px) if isinstance(style, str) else contact_sheet(n, seed, width_px, style)
+
+
+def style_sheets(n: int, seed: int, width_px: int, styles: list[Style | str]) -> np.ndarray:
     """One contact-sheet row per style, each under a band naming it (the same seeds in every row)."""
     rows = []
     for st in styles:
-        sheet = contact_sheet(n, seed, width_px, st)
+        sheet = _sheet(n, seed, width_px, st)
         band = np.full((26, sheet.shape[1], 3), 255, np.uint8)
-        cv2.putText(band, f"style {st.name}", (5, 19), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+        name = st if isinstance(st, str) else st.name
+        cv2.putText(band, f"style {name}", (5, 19), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
         rows.append(np.concatenate([band, sheet], axis=0))
     return np.concatenate(rows, axis=0)
 
 
 def write_preview(out: Path, n: int = 4, seed: int = 7, width_px: int = 360,
-                  styles: list[Style] | None = None) -> Path:
-    """The contact sheet as a PNG, written to a temporary name and moved into place."""
+                  styles: list[Style | str] | None = None) -> Path:
+    """The contact sheet as a PNG, written to a temporary name and moved into place. A style "random" is a row
+    of random-look training images (random_sheet)."""
     styles = styles or [DEFAULT]
-    sheet = contact_sheet(n, seed, width_px, styles[0]) if len(styles) == 1 else style_sheets(n, seed, width_px,
-                                                                                              styles)
+    sheet = _sheet(n, seed, width_px, styles[0]) if len(styles) == 1 else style_sheets(n, seed, width_px, styles)
     out.parent.mkdir(parents=True, exist_ok=True)
     ok, png = cv2.imencode(".png", cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
     if not ok:

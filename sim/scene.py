@@ -352,8 +352,17 @@ def make_rig(rng: np.random.Generator, knobs: Knobs, tree_height_mm: float, dist
 
 
 def style_knobs(style: Style, knobs: Knobs | None = None) -> Knobs:
-    """`knobs` (default Knobs()) with the style's camera distance range: the distance is part of the look."""
-    return replace(knobs or Knobs(), distance_range_mm=tuple(style.distance_range_mm))
+    """`knobs` (default Knobs()) with the style's camera distance range: the distance is part of the look.
+
+    A style that sets its own tripod error, blur, noise or JPEG quality (the random look) overrides the
+    knobs' too; the fixed looks leave them None, so their knobs stay what they were.
+    """
+    k = replace(knobs or Knobs(), distance_range_mm=tuple(style.distance_range_mm))
+    for name in ("pitch_max_deg", "roll_max_deg", "lens_blur_px", "noise_sigma", "jpeg_quality"):
+        value = getattr(style, name)
+        if value is not None:
+            setattr(k, name, value)
+    return k
 
 
 def make_scene(rng: np.random.Generator, knobs: Knobs | None = None, seed: int | None = None,
@@ -418,23 +427,24 @@ def make_scene(rng: np.random.Generator, knobs: Knobs | None = None, seed: int |
     posts: list[Tube] = []
     wires: list[Wire] = []
     for z in (row_z - 150.0, row_z + row_spacing - 150.0):
-        post_spacing = float(rng.uniform(8000.0, 10000.0))
+        post_spacing = float(rng.uniform(*st.post_spacing_range_mm))
         x0 = float(rng.uniform(-post_spacing, 0.0))
         # A photographer does not pick a tree hidden behind a post: keep posts off the target's trunk.
         near = x0 - post_spacing * round(x0 / post_spacing)
         if abs(near) < 700.0:
             x0 += math.copysign(700.0, near if near else 1.0) - near
-        concrete = bool(rng.random() < 0.5)
+        concrete = bool(rng.random() < st.post_concrete_p)
         color = np.array([0.55, 0.55, 0.52]) if concrete else hsv_color(rng, 30.0, 0.35, 0.42, (5, 0.05, 0.05))
-        post_h = float(rng.uniform(3000.0, 3600.0))
-        r = float(rng.uniform(40.0, 55.0))
+        post_h = float(rng.uniform(*st.post_height_range_mm))
+        r = float(rng.uniform(*st.post_radius_range_mm))
         for j in range(-2, 3):
             x = x0 + j * post_spacing
             posts.append(Tube(np.array([x, ground_y, z]), up_vector(), post_h, np.array([0.0, post_h]),
                               np.array([r, r * 0.95]), "post", color, (float(rng.uniform(0, 1e4)), 0.0), -1,
                               "post"))
-        for h in (600.0, 1200.0, 1800.0, 2500.0):
-            wires.append(Wire(np.array([-30000.0, ground_y - h, z]), np.array([30000.0, ground_y - h, z]), 1.3))
+        for h in st.wire_heights_mm:
+            wires.append(Wire(np.array([-30000.0, ground_y - h, z]), np.array([30000.0, ground_y - h, z]),
+                              st.wire_radius_mm))
 
     scene = Scene(seed=seed, knobs=knobs, rig=rig, light=light, trees=trees, posts=posts, wires=wires,
                   ground_y_mm=ground_y, row_z_mm=row_z,

@@ -56,6 +56,10 @@ class Style:
     overcast_sky_horizon: RGB = (1.0, 1.0, 1.02)  # x grey
     overcast_cloud_range: Range = (0.6, 1.0)
     overcast_tint: RGB = (0.96, 0.98, 1.0)
+    # How much the trees' cast shadows darken the ground (sim/background.py _shadow_map): sun, and the
+    # overcast sky's faint pool under each crown.
+    sun_shadow_strength: float = 0.55
+    overcast_shadow_strength: float = 0.25
     # --- tree architecture (sim/trees.py make_tree) ---
     lean_sigma_deg: float = 6.0  # |N(0, sigma)|, capped
     lean_max_deg: float = 15.0
@@ -120,6 +124,28 @@ class Style:
     ground_detail: tuple[float, float, float] = (0.28, 0.1, 0.45)  # blades, grain, pebbles
     ground_texel_mm: float = 1.2
     ground_fade_mm: float = 3.6  # the fine texture fades out where a pixel covers more ground than this
+    # --- trellis (sim/scene.py make_scene): a post every ~9 m along each row, wires at fixed heights ---
+    post_spacing_range_mm: Range = (8000.0, 10000.0)
+    post_concrete_p: float = 0.5  # otherwise wooden
+    post_height_range_mm: Range = (3000.0, 3600.0)
+    post_radius_range_mm: Range = (40.0, 55.0)
+    wire_heights_mm: tuple[float, ...] = (600.0, 1200.0, 1800.0, 2500.0)  # above the ground
+    wire_radius_mm: float = 1.3
+    # --- hail net (sim/background.py): a flat mesh over the block, seen against the sky; 0 = no net ---
+    hail_net_opacity: float = 0.0  # share of the sky it hides where its mesh is not resolved
+    hail_net_rgb: RGB = (0.06, 0.06, 0.06)
+    hail_net_height_mm: float = 4500.0  # above the ground
+    hail_net_mesh_mm: float = 10.0  # thread spacing
+    # --- fruit colour drawn for the block (base HSV, blush HSV, blush amount range) instead of a named
+    # cultivar's (sim/trees.py FRUIT_STYLES); None = the cultivar's ---
+    fruit_colour: tuple[HSV, HSV, Range] | None = None
+    # --- camera and sensor: None = the Knobs' own value (style_knobs copies the others into the knobs) ---
+    pitch_max_deg: float | None = None  # tripod pitch error
+    roll_max_deg: float | None = None
+    lens_blur_px: float | None = None  # Gaussian sigma
+    noise_sigma: float | None = None  # 8-bit DN
+    jpeg_quality: int | None = None
+    focal_scale: float = 1.0  # main camera focal x this (zoom / another phone's lens); sim dataset only
 
     def as_dict(self) -> dict:
         return asdict(self)

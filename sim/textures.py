@@ -48,6 +48,41 @@ VARIANT_SPECS = {
         "foliage": (0.8, 108, (1.0, 1.0)),
         "hills": (1.6, 109, (1.0, 1.0)),
     },
+    # The random look's tiles (sim/randomise.py draws one of 0, 2, 3, 4 per scene; never the held-out's 1):
+    # other noise each, spectra spread either side of the default's, chosen without looking at variant 1.
+    2: {
+        "bark": (1.0, 201, (1.0, 4.0)),
+        "bark_fine": (0.9, 202, (1.0, 1.5)),
+        "grass": (0.8, 203, (1.0, 1.0)),
+        "grass_blades": (0.6, 204, (3.0, 1.0)),
+        "soil": (1.4, 205, (1.0, 1.0)),
+        "clouds": (1.4, 206, (1.0, 1.5)),
+        "speckle": (0.5, 207, (1.0, 1.0)),
+        "foliage": (1.1, 208, (1.0, 1.0)),
+        "hills": (1.9, 209, (1.0, 1.0)),
+    },
+    3: {
+        "bark": (1.3, 301, (1.0, 8.0)),
+        "bark_fine": (0.7, 302, (1.0, 1.0)),
+        "grass": (1.0, 303, (1.0, 1.0)),
+        "grass_blades": (0.45, 304, (5.0, 1.0)),
+        "soil": (1.2, 305, (1.0, 1.0)),
+        "clouds": (1.8, 306, (1.0, 3.0)),
+        "speckle": (0.35, 307, (1.0, 1.0)),
+        "foliage": (0.9, 308, (1.0, 1.0)),
+        "hills": (1.7, 309, (1.0, 1.0)),
+    },
+    4: {
+        "bark": (1.1, 401, (1.0, 3.0)),
+        "bark_fine": (1.0, 402, (1.0, 1.0)),
+        "grass": (0.95, 403, (1.0, 1.0)),
+        "grass_blades": (0.55, 404, (2.5, 1.0)),
+        "soil": (1.0, 405, (1.0, 1.0)),
+        "clouds": (1.5, 406, (1.0, 2.0)),
+        "speckle": (0.45, 407, (1.0, 1.0)),
+        "foliage": (1.2, 408, (1.0, 1.0)),
+        "hills": (1.8, 409, (1.0, 1.0)),
+    },
 }
 
 

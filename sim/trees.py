@@ -159,7 +159,8 @@ def _make_fruits(rng: np.random.Generator, tree: int, branches: list[Tube], n_fr
                  cultivar: str, style: Style = DEFAULT) -> list[Fruit]:
     """Apples hanging under the branches; candidates drawn in one batch, overlapping ones rejected."""
     n = int(n_fruit if n_fruit is not None else rng.integers(*style.fruit_count_range))
-    (bh, bs, bv), (rh, rs, rv), (a0, a1) = FRUIT_STYLES[cultivar]
+    # The random look draws its block's fruit colours itself; the fixed looks name a cultivar.
+    (bh, bs, bv), (rh, rs, rv), (a0, a1) = style.fruit_colour or FRUIT_STYLES[cultivar]
     up = up_vector()
     m = 2 * n
     bi = rng.integers(len(branches), size=m)
