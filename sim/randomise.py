@@ -251,7 +251,7 @@ def draw_style(rng: np.random.Generator) -> Style:
     v["hail_net_rgb"] = _colour(rng, "hail_net_rgb")
     if net:
         v["post_height_range_mm"] = (v["hail_net_height_mm"], v["hail_net_height_mm"])
-        # The net takes 10-25 % of the direct sun (black nets more).
+        # The net takes 6-24 % of the direct sun, by its opacity.
         shade = 1.0 - 0.4 * v["hail_net_opacity"]
         v["sun_strength_range"] = tuple(max(META["sun_strength_range"][0][0], s * shade)
                                         for s in v["sun_strength_range"])
@@ -293,6 +293,9 @@ def out_of_range(style: Style) -> list[str]:
     bad: list[str] = []
     d = style.as_dict()
     for name, comps in META.items():
+        if d[name] is None:
+            bad.append(f"{name}: not drawn")
+            continue
         flat = list(np.ravel(d[name]))
         if name == "wire_heights_mm":
             comps = comps * len(flat)
