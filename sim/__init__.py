@@ -10,4 +10,5 @@ sensor.py    lens distortion (camera2's Android model), ultra-wide tone, blur, n
 truth.py     phenotypes in mm as the paper measures them, and the labelled boxes
 pairs.py     main.jpg + ultrawide.jpg (phone EXIF), capture.json (camera2 writer), truth.json
 dataset.py   Ultralytics YOLO training sets;  preview.py  a contact sheet;  cli.py  `applepheno sim`
+styles.py    the looks (default, heldout);  randomise.py  the random look: a Style drawn per image
 """
