@@ -5,6 +5,11 @@ a .txt list of image paths, or a list of either; relative to `path`), `names` (l
 The label of `.../images/<split>/x.jpg` is `.../labels/<split>/x.txt`: one `cls xc yc w h` row per object,
 normalised to the image size. A missing label file means an image without objects.
 
+One key of our own, `partial_labels`, maps image folders (relative to `path`) to the classes their labels cover,
+by name or id: `{images/train/real: [fruit]}`. Elsewhere in such an image an object of another class may be
+present and unlabelled, so training must not call it background there (YoloLoss `labelled`), and validation
+drops detections of the uncovered classes there. Ultralytics tools ignore the key and read the labels as usual.
+
 Samples come out letterboxed (gray 114 padding) to a square imgsz, or with `rect` to the imgsz-long,
 stride-rounded rectangle of the first image's aspect (`input_shape`: 960 x 736 for 3:4 portrait photos at
 960, 23 % fewer pixels than the square), as RGB uint8 CHW tensors; labels as rows
@@ -13,6 +18,7 @@ stride-rounded rectangle of the first image's aspect (`input_shape`: 960 x 736 f
 
 from __future__ import annotations
 
+import os
 import random
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -37,6 +43,7 @@ class DataConfig:
     names: list[str]
     train: list[Path] = field(default_factory=list)  # image files
     val: list[Path] = field(default_factory=list)
+    partial: dict[Path, list[int]] = field(default_factory=dict)  # image folder -> class ids its labels cover
 
     @property
     def nc(self) -> int:
@@ -73,7 +80,8 @@ def load_data_config(data: str | Path) -> DataConfig:
     root = Path(cfg.get("path") or yaml_path.parent)
     if not root.is_absolute():
         root = (yaml_path.parent / root).resolve()
-    out = DataConfig(yaml_path=yaml_path, root=root, names=names)
+    out = DataConfig(yaml_path=yaml_path, root=root, names=names,
+                     partial=_partial_labels(cfg.get("partial_labels"), root, names, yaml_path))
     for split in ("train", "val"):
         if split not in cfg or cfg[split] is None:
             raise UserError(f"{yaml_path}: no `{split}` entry")
@@ -81,6 +89,38 @@ def load_data_config(data: str | Path) -> DataConfig:
         if not files:
             raise UserError(f"{yaml_path}: `{split}` ({cfg[split]}) holds no images under {root}")
         setattr(out, split, files)
+    return out
+
+
+def _partial_labels(entry, root: Path, names: list[str], yaml_path: Path) -> dict[Path, list[int]]:
+    if not entry:
+        return {}
+    if not isinstance(entry, dict):
+        raise UserError(f"{yaml_path}: `partial_labels` must map image folders to class lists")
+    out = {}
+    for folder, classes in entry.items():
+        ids = []
+        for c in classes if isinstance(classes, list) else [classes]:
+            if isinstance(c, int) and 0 <= c < len(names):
+                ids.append(c)
+            elif str(c) in names:
+                ids.append(names.index(str(c)))
+            else:
+                raise UserError(f"{yaml_path}: partial_labels {folder}: unknown class {c!r} (names: {names})")
+        p = Path(folder)
+        # absolute but not resolved: an image folder of symlinks is named by where the links are
+        out[Path(os.path.abspath(p if p.is_absolute() else root / p))] = sorted(set(ids))
+    return out
+
+
+def labelled_classes(files: Sequence[Path], nc: int, partial: dict[Path, list[int]] | None) -> np.ndarray:
+    """(n, nc) bool: which classes each image's labels cover (all, unless its folder is in `partial`)."""
+    out = np.ones((len(files), nc), bool)
+    for folder, ids in (partial or {}).items():
+        for k, f in enumerate(files):
+            if Path(os.path.abspath(f)).is_relative_to(folder):
+                out[k] = False
+                out[k, ids] = True
     return out
 
 
@@ -198,14 +238,20 @@ class YoloDataset(torch.utils.data.Dataset):
     mosaic); with augment=False (validation) none is applied."""
 
     def __init__(self, files: list[Path], nc: int, imgsz: int = 640, augment: bool = False,
-                 hyp: dict | None = None, cache: bool = True, seed: int = 0, shape: tuple[int, int] | None = None):
+                 hyp: dict | None = None, cache: bool = True, seed: int = 0, shape: tuple[int, int] | None = None,
+                 partial: dict[Path, list[int]] | None = None):
         self.files, self.nc, self.imgsz, self.augment = list(files), nc, imgsz, augment
+        self.labelled = labelled_classes(self.files, nc, partial)
+        self._index = {str(f): k for k, f in enumerate(self.files)}
         self.shape = (int(shape[0]), int(shape[1])) if shape else (imgsz, imgsz)  # network input (h, w)
         if max(self.shape) != imgsz:
             raise UserError(f"input shape {self.shape}: its long side must be imgsz {imgsz}")
         self.hyp = hyp or {}
         if augment and self.hyp.get("mosaic", 0.0) > 0 and self.shape[0] != self.shape[1]:
             raise UserError("mosaic needs a square input: drop --rect or set mosaic=0")
+        if augment and self.hyp.get("mosaic", 0.0) > 0 and not self.labelled.all():
+            # a mosaic tile of a partly labelled image would lend its gaps to the other three
+            raise UserError("mosaic with partial_labels is not supported: set mosaic=0")
         self.labels = [read_labels(label_path(f), nc) for f in self.files]
         self.seed = seed
         self.epoch = 0
@@ -216,6 +262,10 @@ class YoloDataset(torch.utils.data.Dataset):
 
     def __len__(self) -> int:
         return len(self.files)
+
+    def labelled_mask(self, paths: Sequence[str]) -> torch.Tensor:
+        """(batch, nc) bool for the paths a collated batch carries."""
+        return torch.from_numpy(self.labelled[[self._index[p] for p in paths]])
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch

@@ -15,6 +15,13 @@ stack of 2:1 sections about one P4 cell apart, so 41 % of the trunk's P4 assignm
 shared (8 % at P3; fruit 5-10 %; bench/shared_cells.py). With `unique_cells` a shared prediction keeps only
 the target whose centre is nearest the cell's centre; hyp `unique_cells_classes` ("2" for the trunk)
 limits that to the listed class ids.
+
+Partly labelled images (`labelled`, from data.yaml's `partial_labels`): a real photo labelled for fruit only
+may show an unlabelled trunk. Its cells are still trained as positives where a labelled box is assigned,
+but elsewhere the "no object here" objectness loss is weighted by the share of the prediction's own class
+belief that falls on the labelled classes (detached). A cell that reads as fruit is pushed down as in a fully
+labelled image; a cell that reads as trunk costs nothing, so the real photos cannot teach that trunks, grafts
+and trees are background. Fully labelled images get weight 1 everywhere, the plain YOLOv5 loss.
 """
 
 from __future__ import annotations
@@ -68,12 +75,17 @@ class YoloLoss:
         obj_pw = torch.tensor([float(hyp.get("obj_pw", 1.0))], device=dev)
         self.bce_cls = nn.BCEWithLogitsLoss(pos_weight=cls_pw)
         self.bce_obj = nn.BCEWithLogitsLoss(pos_weight=obj_pw)
+        self.obj_pw = obj_pw
 
-    def __call__(self, raw: list[torch.Tensor], targets: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """raw: the model's head maps; targets: (n, 6) rows of image, class, x, y, w, h (normalised).
+    def __call__(self, raw: list[torch.Tensor], targets: torch.Tensor, labelled: torch.Tensor | None = None,
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+        """raw: the model's head maps; targets: (n, 6) rows of image, class, x, y, w, h (normalised);
+        labelled: optional (batch, nc) bool, the classes each image's labels cover (None: all).
 
         Returns the loss to backpropagate (scaled by batch size) and the detached (box, obj, cls) parts.
         """
+        if labelled is not None and bool(labelled.all()):
+            labelled = None
         dev = raw[0].device
         lbox, lobj, lcls = (torch.zeros(1, device=dev) for _ in range(3))
         assigned = self.build_targets(raw, targets)
@@ -94,9 +106,27 @@ class YoloLoss:
                     tcls = torch.full_like(ps[:, 5:], self.cls_neg)
                     tcls[torch.arange(n, device=dev), t.cls] = self.cls_pos
                     lcls += self.bce_cls(ps[:, 5:], tcls)
-            lobj += self.bce_obj(p[..., 4].float(), tobj.float()) * self.balance[level]
+            if labelled is None:
+                lobj += self.bce_obj(p[..., 4].float(), tobj.float()) * self.balance[level]
+            else:
+                weight = self.background_weight(p, labelled.to(dev))
+                if n:
+                    weight[t.image, t.anchor, t.gj, t.gi] = 1.0
+                bce = nn.functional.binary_cross_entropy_with_logits(
+                    p[..., 4].float(), tobj.float(), reduction="none", pos_weight=self.obj_pw)
+                lobj += (bce * weight).mean() * self.balance[level]
         lbox, lobj, lcls = lbox * self.box_gain, lobj * self.obj_gain, lcls * self.cls_gain
         return (lbox + lobj + lcls) * bs, torch.cat((lbox, lobj, lcls)).detach()
+
+    def background_weight(self, p: torch.Tensor, labelled: torch.Tensor) -> torch.Tensor:
+        """(bs, na, ny, nx) weight of each cell's background objectness loss: the share of its class belief on
+        the image's labelled classes (1 for a fully labelled image)."""
+        with torch.no_grad():
+            if self.nc == 1:
+                return labelled[:, 0].float().view(-1, 1, 1, 1).expand(p.shape[:4]).clone()
+            belief = p[..., 5:].float().sigmoid()
+            mask = labelled.float().view(labelled.shape[0], 1, 1, 1, -1)
+            return (belief * mask).sum(-1) / belief.sum(-1).clamp_min(1e-9)
 
     def build_targets(self, raw: list[torch.Tensor], targets: torch.Tensor) -> list[LevelTargets]:
         dev = targets.device

@@ -308,14 +308,15 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
     # data: every epoch a fresh permutation seeded by (seed, epoch), so a resumed run sees the same order
     input_hw = input_shape(cfg.imgsz, cfg.rect, data.train[0])
     train_ds = YoloDataset(data.train, data.nc, cfg.imgsz, augment=True, hyp=hyp, cache=cfg.cache, seed=cfg.seed,
-                           shape=input_hw)
+                           shape=input_hw, partial=data.partial)
+    partly_labelled = not train_ds.labelled.all()
     sampler = DistributedSampler(train_ds, num_replicas=world, rank=max(rank, 0), shuffle=True, seed=cfg.seed)
     workers = min(cfg.workers, os.cpu_count() or 1)
     loader = DataLoader(train_ds, batch_size=batch, sampler=sampler, num_workers=workers, collate_fn=collate,
                         worker_init_fn=seed_worker, pin_memory=device.type == "cuda", drop_last=False,
                         persistent_workers=workers > 0)
     val_loader = make_loader(data.val, data.nc, cfg.imgsz, cfg.val_batch, workers, cache=cfg.cache,
-                             shape=input_hw) \
+                             shape=input_hw, partial=data.partial) \
         if main_proc else None
     if world > 1:
         model = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
@@ -349,7 +350,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
         bar = tqdm(loader, total=nb, disable=not main_proc, desc=f"{epoch + 1}/{cfg.epochs}",
                    mininterval=1.0 if sys.stderr.isatty() else 30.0, file=sys.stderr)
         optimizer.zero_grad()
-        for i, (imgs, targets, _) in enumerate(bar):
+        for i, (imgs, targets, paths) in enumerate(bar):
             ni = i + nb * epoch
             x = batch_to_float(imgs, device).contiguous(memory_format=memory_format)
             targets = targets.to(device)
@@ -362,7 +363,8 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
                     g["momentum"] = float(np.interp(ni, xi, [hyp["warmup_momentum"], hyp["momentum"]]))
             with torch.autocast(device_type=device.type, dtype=amp_dtype, enabled=use_amp):
                 raw = model(x)
-            loss, items = loss_fn([r.float() for r in raw], targets)
+            labelled = train_ds.labelled_mask(paths).to(device) if partly_labelled else None
+            loss, items = loss_fn([r.float() for r in raw], targets, labelled)
             if world > 1:
                 loss = loss * world  # DDP averages gradients over processes; YOLOv5 sums them
             if not torch.isfinite(loss):  # e.g. an fp16 overflow in the forward pass: skip, do not die
@@ -419,7 +421,7 @@ def finish(save_dir: Path, data, cfg: TrainConfig, device: torch.device, nms: Nm
     wdir = save_dir / "weights"
     plot_results(save_dir / "results.csv", save_dir / "results.png")
     best = load_checkpoint(wdir / "best.pt", device)
-    loader = make_loader(data.val, data.nc, cfg.imgsz, cfg.val_batch, 0, shape=best.input_hw)
+    loader = make_loader(data.val, data.nc, cfg.imgsz, cfg.val_batch, 0, shape=best.input_hw, partial=data.partial)
     metrics, _ = evaluate(best, loader, device, nms)
     table = format_metrics(metrics, nms)
     (save_dir / "val_best.txt").write_text(f"{wdir / 'best.pt'} on {data.yaml_path} (val split)\n{table}\n")

@@ -50,7 +50,10 @@ def predictions(net: Model, loader: torch.utils.data.DataLoader, device: torch.d
                 nms: NmsSettings = NmsSettings(), progress: bool = False):
     """Per batch: the raw head maps, the targets, and per image (detections, labels) as float64 arrays in
     input px; detections x1 y1 x2 y2 score cls, labels cls x1 y1 x2 y2."""
-    for imgs, targets, _ in tqdm(loader, desc="val", disable=not progress, leave=False):
+    ds = loader.dataset
+    partly = isinstance(ds, YoloDataset) and not ds.labelled.all()
+    for imgs, targets, paths in tqdm(loader, desc="val", disable=not progress, leave=False):
+        labelled = ds.labelled_mask(paths).numpy() if partly else None
         x = batch_to_float(imgs, device)
         targets = targets.to(device)
         raw = net(x)
@@ -63,6 +66,8 @@ def predictions(net: Model, loader: torch.utils.data.DataLoader, device: torch.d
             t = targets[targets[:, 0] == k]
             gt = torch.cat((t[:, 1:2], xywh_to_xyxy(t[:, 2:6] * scale)), 1)
             det = apply_trunk_stack(det.cpu().numpy().astype(np.float64), net.names, nms.trunk_stack)
+            if labelled is not None:  # a class this image's labels do not cover can be neither hit nor miss
+                det = det[labelled[k][det[:, 5].astype(int)]]
             pairs.append((det, gt.cpu().numpy().astype(np.float64)))
         yield raw, targets, pairs
 
@@ -105,8 +110,9 @@ def format_metrics(m: DetectionMetrics, nms: NmsSettings | None = None) -> str:
 
 
 def make_loader(files: list[Path], nc: int, imgsz: int, batch: int, workers: int = 0,
-                cache: bool = False, shape: tuple[int, int] | None = None) -> torch.utils.data.DataLoader:
-    ds = YoloDataset(files, nc, imgsz, augment=False, cache=cache, shape=shape)
+                cache: bool = False, shape: tuple[int, int] | None = None,
+                partial: dict[Path, list[int]] | None = None) -> torch.utils.data.DataLoader:
+    ds = YoloDataset(files, nc, imgsz, augment=False, cache=cache, shape=shape, partial=partial)
     return torch.utils.data.DataLoader(ds, batch_size=batch, shuffle=False, num_workers=workers,
                                        collate_fn=collate, persistent_workers=False)
 
@@ -125,6 +131,6 @@ def run_val(weights: str | Path, data: str | Path, imgsz: int | None = None, bat
         imgsz, shape = max(model.input_hw), model.input_hw
     else:
         shape = input_shape(imgsz, model.input_hw[0] != model.input_hw[1], files[0] if files else None)
-    loader = make_loader(files, cfg.nc, imgsz, batch, workers, shape=shape)
+    loader = make_loader(files, cfg.nc, imgsz, batch, workers, shape=shape, partial=cfg.partial)
     metrics, _ = evaluate(model, loader, torch.device(device), nms, progress=True)
     return metrics
