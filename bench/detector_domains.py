@@ -1,7 +1,7 @@
 """One table of a detector's AP@0.5 in and out of the look it was trained on.
 
 Rows: each checkpoint on each set, per class and overall. The sets a detector release is judged on:
-  default   the simulator's default look, val split, at the model's own input (1280x960 for the shipped one);
+  default   the simulator's default look, val split, at the phone's 1280x960 input (`--sim-imgsz`);
   heldout   the held-out look (sim/styles.py: never trained or tuned on), every image, same input;
   real      the real fruit photos' val split (AppleBBCH81, split by photograph), at their own 640 px.
 
@@ -24,10 +24,10 @@ from pathlib import Path
 NAMES = ("fruit", "graft", "trunk", "whole_tree")
 
 
-def score(weights: str, data: str, imgsz: int | None) -> dict[str, float]:
+def score(weights: str, data: str, imgsz: int | None, rect: bool | None = None) -> dict[str, float]:
     from applepheno.train.val import run_val
 
-    m = run_val(weights, data, imgsz=imgsz, batch=4)
+    m = run_val(weights, data, imgsz=imgsz, batch=4, rect=rect)
     out = {"all": float(m.map50)}
     for c, name in enumerate(m.names):
         if m.present[c]:
@@ -52,9 +52,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--heldout", help="held-out-look dataset or YAML (its val entry)")
     ap.add_argument("--real", help="real photos (val split), scored at --real-imgsz")
     ap.add_argument("--real-imgsz", type=int, default=640)
+    ap.add_argument("--sim-imgsz", type=int, default=1280,
+                    help="long side for the simulator sets, non-square as the photos (default 1280: the phone's "
+                         "1280x960, whatever size a checkpoint was fine-tuned at)")
     ap.add_argument("--out", type=Path, help="also write the table (markdown) here")
     a = ap.parse_args(argv)
-    sets = [(n, d, s) for n, d, s in (("default", a.default, None), ("heldout", a.heldout, None),
+    sets = [(n, d, s) for n, d, s in (("default", a.default, a.sim_imgsz), ("heldout", a.heldout, a.sim_imgsz),
                                         ("real", a.real, a.real_imgsz)) if d]
     if not sets:
         ap.error("name at least one of --default, --heldout, --real")
@@ -62,15 +65,15 @@ def main(argv: list[str] | None = None) -> int:
     for w in a.weights:
         for name, data, imgsz in sets:
             t0 = time.time()
-            rows.append((w, name, score(w, data, imgsz)))
+            rows.append((w, name, score(w, data, imgsz, rect=name != "real")))
             print(f"{w} on {name}: mAP@0.5 {rows[-1][2]['all']:.3f} ({time.time() - t0:.0f} s)", file=sys.stderr)
     text = table(rows)
     print(text)
     if a.out:
         cmd = "python -m applepheno.bench.detector_domains " + " ".join(argv if argv is not None else sys.argv[1:])
         tmp = a.out.with_suffix(".tmp")
-        tmp.write_text(f"# {cmd}\n\n" + "\n".join(f"- {n}: {d}" + (f" at {s} px" if s else " at the model's input")
-                                                   for n, d, s in sets) + "\n\n" + text + "\n")
+        tmp.write_text(f"# {cmd}\n\n" + "\n".join(f"- {n}: {d}, long side {s} px" for n, d, s in sets)
+                       + "\n\n" + text + "\n")
         os.replace(tmp, a.out)
     return 0
 

@@ -12,6 +12,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     a("--imgsz", type=int, help="input size (default: the checkpoint's training size)")
     a("--conf", type=float, default=0.001, help="NMS confidence threshold (default 0.001, for mAP)")
     a("--iou", type=float, default=0.6, help="NMS IoU threshold (default 0.6)")
+    a("--rect", action=argparse.BooleanOptionalAction, default=None,
+      help="with --imgsz: letterbox to the photos' aspect (--rect) or a square (--no-rect); default: as the "
+           "checkpoint was trained (score a 640 px square fine-tune on 1280x960 photos with --imgsz 1280 --rect)")
     a("--max-det", type=int, default=300)
     a("--batch", type=int, default=8)
     a("--split", default="val", choices=["train", "val"], help="which split of data.yaml to score")
@@ -30,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     nms = NmsSettings(conf_thres=args.conf, iou_thres=args.iou, max_det=args.max_det,
                       trunk_stack=TrunkStackSettings() if args.trunk_stack == "retile" else None)
     device = select_device(args.device)
-    m = run_val(args.weights, args.data, args.imgsz, args.batch, nms, str(device), args.split)
+    m = run_val(args.weights, args.data, args.imgsz, args.batch, nms, str(device), args.split, rect=args.rect)
     print(format_metrics(m, nms))
     if args.pr_plot:
         from applepheno.train.plots import plot_pr_curves

@@ -119,7 +119,9 @@ def make_loader(files: list[Path], nc: int, imgsz: int, batch: int, workers: int
 
 def run_val(weights: str | Path, data: str | Path, imgsz: int | None = None, batch: int = 8,
             nms: NmsSettings = NmsSettings(), device: str = "cpu", split: str = "val",
-            workers: int = 0) -> DetectionMetrics:
+            workers: int = 0, rect: bool | None = None) -> DetectionMetrics:
+    """Metrics of a checkpoint on a split. imgsz None: the model's own input; rect None: non-square as the
+    model's input is (a 640 px fine-tune is scored on 1280 px photos with imgsz=1280, rect=True)."""
     model = load_checkpoint(weights, device)
     cfg = load_data_config(data)
     if cfg.nc > model.nc:
@@ -130,7 +132,8 @@ def run_val(weights: str | Path, data: str | Path, imgsz: int | None = None, bat
     if imgsz is None:  # the input the model was validated at in training
         imgsz, shape = max(model.input_hw), model.input_hw
     else:
-        shape = input_shape(imgsz, model.input_hw[0] != model.input_hw[1], files[0] if files else None)
+        rect = model.input_hw[0] != model.input_hw[1] if rect is None else rect
+        shape = input_shape(imgsz, rect, files[0] if files else None)
     loader = make_loader(files, cfg.nc, imgsz, batch, workers, shape=shape, partial=cfg.partial)
     metrics, _ = evaluate(model, loader, torch.device(device), nms, progress=True)
     return metrics
