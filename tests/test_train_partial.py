@@ -12,7 +12,7 @@ from applepheno.train.loss import YoloLoss
 from applepheno.train.mix import build_mix, window
 from applepheno.train.model import Model
 from applepheno.train.toydata import make_toy_dataset
-from applepheno.train.train import DEFAULT_HYP, load_hyp
+from applepheno.train.train import DEFAULT_HYP, TrainConfig, load_hyp, train
 from applepheno.train.val import NmsSettings, make_loader, predictions
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -160,9 +160,11 @@ def test_build_mix_sources_and_partial_labels(tmp_path):
         assert row.astype(int).tolist() == expect
     real_labels = [read_labels(label_path(f), mix.nc) for f in mix.train if f.parent.name == "real"]
     assert all((lab[:, 0] == FRUIT).all() for lab in real_labels)
-    # a held-out look is refused
+    # a held-out look is refused, as sim/dataset.py marks it, by the mix and by training
     cfg = yaml.safe_load(sim.read_text())
-    cfg["for_training"] = False
+    cfg["applepheno"] = {"style": "heldout", "for_training": False}
     sim.write_text(yaml.safe_dump(cfg))
     with pytest.raises(UserError, match="for_training: false"):
         build_mix(sim.parent, real.parent, tmp_path / "mix2", tile_px=96, progress=False)
+    with pytest.raises(UserError, match="style heldout"):
+        train(TrainConfig(data=str(sim), epochs=1, imgsz=64, project=str(tmp_path / "runs"), workers=0))

@@ -92,6 +92,17 @@ def load_data_config(data: str | Path) -> DataConfig:
     return out
 
 
+def refuse_held_out(yaml_path: Path) -> None:
+    """A set written for testing only (`sim dataset --style heldout`: data.yaml `applepheno: {for_training:
+    false}`) must not be trained on; raise a UserError naming it."""
+    cfg = yaml.safe_load(Path(yaml_path).read_text()) or {}
+    meta = cfg.get("applepheno") if isinstance(cfg.get("applepheno"), dict) else {}
+    if cfg.get("for_training") is False or meta.get("for_training") is False:
+        style = meta.get("style") or cfg.get("style") or "?"
+        raise UserError(f"{yaml_path}: marked for_training: false (style {style}, a test-only set); "
+                        "it stays out of training")
+
+
 def _partial_labels(entry, root: Path, names: list[str], yaml_path: Path) -> dict[Path, list[int]]:
     if not entry:
         return {}

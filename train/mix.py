@@ -15,7 +15,8 @@ Three sources, all square inputs of `--tile` px (the network input of the fine-t
              at half its deployed scale.
 The simulator's train images are split between sim_tile and sim_view at random (`--seed`), half each; val takes
 the real val photos and the simulator's val images as views. A simulator dataset whose data.yaml says
-`for_training: false` (the held-out look, sim/styles.py) is refused. manifest.csv lists every image's source.
+`for_training: false` (the held-out look, sim/styles.py) is refused, as `applepheno train` refuses it.
+manifest.csv lists every image's source.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ import numpy as np
 import yaml
 
 from applepheno.errors import UserError
-from applepheno.train.data import label_path, load_data_config, read_image, read_labels
+from applepheno.train.data import label_path, load_data_config, read_image, read_labels, refuse_held_out
 
 NAME_MAP = {"apple": "fruit", "apples": "fruit"}
 MIN_VISIBLE = 0.4  # a window keeps a cut box when this much of its area is inside
@@ -95,9 +96,7 @@ def window(labels: np.ndarray, img_wh: tuple[int, int], tile_px: int, tree_cls: 
 def build_mix(sim: Path, real: Path, out: Path, tile_px: int = 640, seed: int = 0, tile_share: float = 0.5,
               progress: bool = True) -> Path:
     sim_cfg, real_cfg = load_data_config(sim), load_data_config(real)
-    raw = yaml.safe_load(sim_cfg.yaml_path.read_text()) or {}
-    if raw.get("for_training") is False:
-        raise UserError(f"{sim_cfg.yaml_path}: marked for_training: false (a held-out look); it stays out of training")
+    refuse_held_out(sim_cfg.yaml_path)
     names = sim_cfg.names
     real_ids = _names_to_ids(real_cfg.names, names, real_cfg.yaml_path)
     tree_cls = names.index("whole_tree") if "whole_tree" in names else None

@@ -41,6 +41,7 @@ from applepheno.train.data import (
     collate,
     input_shape,
     load_data_config,
+    refuse_held_out,
     seed_worker,
 )
 from applepheno.train.loss import YoloLoss
@@ -264,6 +265,7 @@ def train(cfg: TrainConfig, resume: str | Path | None = None) -> Path:
     hyp = dict(resolved) if resolved else load_hyp(cfg.hyp, cfg.hyp_set)
     batch = int(cfg.batch or hyp.get("batch", 4))
     data = load_data_config(cfg.data)
+    refuse_held_out(data.yaml_path)
     wdir = save_dir / "weights"
     if main_proc:
         wdir.mkdir(parents=True, exist_ok=True)
