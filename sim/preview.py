@@ -59,13 +59,7 @@ def contact_sheet(n: int = 4, seed: int = 7, width_px: int = 360, style: Style =
         for k, line in enumerate(truth_lines(pair.truth)):
             cv2.putText(text, line, (5, 16 + 18 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
         tiles.append(np.concatenate([main, np.full((4, width_px, 3), 255, np.uint8), uw, text], axis=0))
-    h = max(t.shape[0] for t in tiles)
-    tiles = [np.concatenate([t, np.full((h - t.shape[0], width_px, 3), 255, np.uint8)]) for t in tiles]
-    gap = np.full((h, 6, 3), 255, np.uint8)
-    row = [tiles[0]]
-    for t in tiles[1:]:
-        row += [gap, t]
-    return np.concatenate(row, axis=1)
+    return _row(tiles, width_px)
 
 
 def random_lines(img) -> list[str]:
