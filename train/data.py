@@ -127,9 +127,10 @@ def _partial_labels(entry, root: Path, names: list[str], yaml_path: Path) -> dic
 def labelled_classes(files: Sequence[Path], nc: int, partial: dict[Path, list[int]] | None) -> np.ndarray:
     """(n, nc) bool: which classes each image's labels cover (all, unless its folder is in `partial`)."""
     out = np.ones((len(files), nc), bool)
+    where = [Path(os.path.abspath(f)) for f in files] if partial else []
     for folder, ids in (partial or {}).items():
-        for k, f in enumerate(files):
-            if Path(os.path.abspath(f)).is_relative_to(folder):
+        for k, f in enumerate(where):
+            if f.is_relative_to(folder):
                 out[k] = False
                 out[k, ids] = True
     return out

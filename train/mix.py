@@ -149,12 +149,12 @@ def build_mix(sim: Path, real: Path, out: Path, tile_px: int = 640, seed: int = 
     for f in sim_cfg.val:
         add_view("val", f)
 
-    cover_names = lambda ids: [names[k] for k in ids]  # noqa: E731
+    real_names, tile_names = [names[k] for k in real_cover], [names[k] for k in tile_cover]
     data = {
         "path": str(out.resolve()), "train": "images/train", "val": "images/val",
         "names": names, "nc": len(names),
-        "partial_labels": {"images/train/real": cover_names(real_cover), "images/val/real": cover_names(real_cover),
-                           "images/train/sim_tile": cover_names(tile_cover)},
+        "partial_labels": {"images/train/real": real_names, "images/val/real": real_names,
+                           "images/train/sim_tile": tile_names},
     }
     header = (f"# mix of {sim_cfg.yaml_path} and {real_cfg.yaml_path} (tile {tile_px} px, tile share "
               f"{tile_share}, seed {seed}); python -m applepheno.train.mix\n")
