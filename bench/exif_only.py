@@ -143,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--backend", default="onnxruntime")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--save", default=None, help="also write the report to this file")
+    ap.add_argument("--runs", default="AHBCDEFGI", help="which runs, by letter (default: all)")
     args = ap.parse_args(argv)
 
     out = Path(args.out)
@@ -197,7 +198,10 @@ def main(argv: list[str] | None = None) -> int:
         "E EXIF-only, --self-cal per pair": (out / "exif_only", exif + ["--self-calibrate"]),
         "F EXIF-only, per pair, uw 35 mm + 1": (out / "exif_only_35mm", exif + ["--self-calibrate"]),
         "G EXIF-only, nothing estimated": (out / "exif_only", exif),
+        "I as C, height not along the ground's down": (out / "exif_only", exif + ["--calib", str(calib_x),
+                                                                           "--self-calibrate", "--no-ground-posture"]),
     }
+    runs = {k: v for k, v in runs.items() if k[0] in args.runs.upper()}
     reports, trees, secs = {}, {}, {}
     for label, (root, extra) in runs.items():
         csv = out / "results" / f"{label[0]}.csv"
@@ -216,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
         say(f"# {path.name}: ultra-wide focal scale {scale['value']:.6f} +- {scale['sigma']:.6f}" if scale
             else f"# {path.name}: no focal scale (the profile's focals)")
     say()
+    if "A profiled, capture.json" not in trees:
+        raise SystemExit("--runs must include A, the profiled run everything is compared with")
     profile_vfsf = {n: tr["virtual_camera"]["vfsf"] for n, tr in trees["A profiled, capture.json"].items()}
     rendered = {}
     for f in folders:
@@ -246,11 +252,19 @@ def main(argv: list[str] | None = None) -> int:
                        ("trunk_diameter", "ground_diameter", "tree_height")) for tr in trees[label].values())
         cells = "".join(f"{rep['table'][k].mape_pct:>8.2f} ({rep['table'][k].n:>3})" for k, _ in PHENOTYPES)
         say(f"{label:<44}{cells}{full:>5}/{len(folders):<2}{secs[label]:>6.0f}")
-    labels = list(runs)
-    for a, b in ((3, 0), (3, 1), (3, 2), (5, 4), (6, 5)):
-        diff = "".join(f"{reports[labels[a]]['table'][k].mape_pct - reports[labels[b]]['table'][k].mape_pct:>+14.2f}"
-                       for k, _ in PHENOTYPES)
-        say(f"{labels[a][0] + ' - ' + labels[b][0]:<44}{diff}")
+    by_letter = {label[0]: label for label in reports}
+    for a, b in ("CA", "CH", "CB", "ED", "FE", "CI"):
+        if a not in by_letter or b not in by_letter:
+            continue
+        ra, rb = reports[by_letter[a]]["table"], reports[by_letter[b]]["table"]
+        say(f"{a + ' - ' + b:<44}" + "".join(f"{ra[k].mape_pct - rb[k].mape_pct:>+14.2f}" for k, _ in PHENOTYPES))
+    for label, tr in trees.items():  # the ground plane's posture against the accelerometer's, where both exist
+        ang = [t["phenotypes"]["tree_height"].get("ground_posture", {}).get("angle_to_capture_gravity_deg")
+               for t in tr.values()]
+        ang = [a for a in ang if a is not None]
+        if ang:
+            say(f"{label[0]}: ground-plane 'down' vs capture.json's gravity, {len(ang)} trees: median "
+                f"{np.median(ang):.2f} deg, 90th percentile {np.percentile(ang, 90):.2f}, max {max(ang):.2f}")
     if args.save:
         save = Path(args.save)
         save.parent.mkdir(parents=True, exist_ok=True)

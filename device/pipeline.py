@@ -15,7 +15,13 @@ import numpy as np
 
 from applepheno.device.capture.pair import RecordedPair, load_images, read_pair
 from applepheno.device.geometry import Intrinsics
-from applepheno.device.measure.ground_contact import find_ground_contact
+from applepheno.device.measure.ground_contact import (
+    STEM_BAND,
+    GroundContact,
+    GroundPosture,
+    find_ground_contact,
+    posture_from_ground,
+)
 from applepheno.device.measure.phenotypes import (
     MeasureOptions,
     ObjectDepth,
@@ -55,6 +61,9 @@ class PipelineOptions:
     # parts of the target tree must lie within this range of its canopy's dense depth (measure/target.py,
     # AGREE_RANGE); None leaves the check out
     target_agree_range: tuple[float, float] | None = AGREE_RANGE
+    # without capture.json's gravity, height is taken along the 'down' of the ground plane the pair sees
+    # (measure/ground_contact.py); False measures in the plane facing the camera, as the paper does
+    ground_posture: bool = True
 
 
 @dataclass
@@ -250,13 +259,14 @@ def dense_around_target(objects: list[ObjectDepth], vp: VirtualPair, main_cam: I
 
 
 def set_tree_base(objects: list[ObjectDepth], dense: DenseDisparity | None, vp: VirtualPair, main_cam: Intrinsics,
-                  offset_px: float = 0.0) -> tuple[list[ObjectDepth], dict | None]:
-    """The target's whole-tree box with its bottom moved to where the stem meets the ground plane of the pair."""
+                  offset_px: float = 0.0) -> tuple[list[ObjectDepth], dict | None, GroundContact | None]:
+    """The target's whole-tree box with its bottom moved to where the stem meets the ground plane of the pair;
+    what was done, and the ground contact itself (its plane also gives the posture)."""
     target = select_target(objects, main_cam)
     trees = [o for o in target if o.cls_name == "whole_tree"]
     depth, _ = stem_depth(target)
     if not trees or depth is None or dense is None:
-        return objects, None
+        return objects, None, None
     tree, cam = trees[0], vp.camera
     stems = [o for o in target if o.cls_name in ("trunk", "graft")]
     stem_x = max(stems, key=lambda o: o.box[3]).center[0] if stems else (tree.box[0] + tree.box[2]) / 2
@@ -267,11 +277,26 @@ def set_tree_base(objects: list[ObjectDepth], dense: DenseDisparity | None, vp: 
               "ground_rms_px": None if gc.rms_px is None else round(gc.rms_px, 3)}
     if gc.y_px is None:
         detail["reason"] = gc.reason
-        return objects, detail
+        return objects, detail, gc
     new_bottom = float(cam.to_main_px([[0.0, gc.y_px]])[0][1])
     detail["moved_px"] = round(new_bottom - tree.box[3], 1)
     based = replace(tree, box=(tree.box[0], tree.box[1], tree.box[2], new_bottom))
-    return [based if o is tree else o for o in objects], detail
+    return [based if o is tree else o for o in objects], detail, gc
+
+
+def _ground_posture(objects: list[ObjectDepth], contact: GroundContact, dense: DenseDisparity, vp: VirtualPair,
+                    main_cam: Intrinsics, offset_px: float) -> GroundPosture:
+    """The posture from the ground in front of the target tree: below its base row (the ground contact's, or
+    the whole-tree box's bottom where that was not found)."""
+    cam = vp.camera
+    tree = next(o for o in select_target(objects, main_cam) if o.cls_name == "whole_tree")
+    x1, _, x2, y2 = (v * cam.main_scale for v in tree.box)
+    base_y = contact.y_px if contact.y_px is not None else y2
+    stems = [o for o in select_target(objects, main_cam) if o.cls_name in ("trunk", "graft")]
+    stem_x = (max(stems, key=lambda o: o.box[3]).center[0] * cam.main_scale if stems else (x1 + x2) / 2)
+    vi = cam.intrinsics
+    return posture_from_ground(dense, base_y, stem_x, STEM_BAND * (x2 - x1), vi.focal_px, vi.cx_px, vi.cy_px,
+                               cam.baseline_length_mm, offset_px)
 
 
 def decode_pair(pair: RecordedPair, opts: PipelineOptions):
@@ -375,14 +400,31 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     top_detail = None
     if opts.measure.tree_top == "stereo":
         objects, top_detail = trim_tree_top(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px)
-    base_detail = None
+    base_detail, contact = None, None
     if opts.measure.tree_base == "stereo":
-        objects, base_detail = set_tree_base(objects, dense, vp, pair.main.intrinsics, offset_px)
+        objects, base_detail, contact = set_tree_base(objects, dense, vp, pair.main.intrinsics, offset_px)
+    ground = None
+    if contact is not None and opts.ground_posture:
+        ground = _ground_posture(objects, contact, dense, vp, pair.main.intrinsics, offset_px)
+    posture_from = None  # measure_height names capture.json's gravity "gravity"
+    if down is None and ground is not None and ground.down is not None:
+        down, posture_from = ground.down, "ground plane"
     phen = measure_tree(objects, pair.main.intrinsics, opts.measure, down, edges)
-    if top_detail is not None and phen.tree_height.value_mm is not None:
-        phen.tree_height.detail["top"] = top_detail
-    if base_detail is not None and phen.tree_height.value_mm is not None:
-        phen.tree_height.detail["base"] = base_detail
+    if phen.tree_height.value_mm is not None:
+        hd = phen.tree_height.detail
+        if top_detail is not None:
+            hd["top"] = top_detail
+        if base_detail is not None:
+            hd["base"] = base_detail
+        if posture_from is not None:
+            hd["posture"] = posture_from
+        if ground is not None:
+            g = ground.as_dict()
+            if ground.down is not None and pair.gravity_main is not None and opts.use_capture:
+                # how far the pair's own reading is from the accelerometer's: the check on the ground plane
+                cos = float(np.clip(np.dot(ground.down, pair.gravity_main / np.linalg.norm(pair.gravity_main)), -1, 1))
+                g["angle_to_capture_gravity_deg"] = round(float(np.degrees(np.arccos(cos))), 2)
+            hd["ground_posture"] = g
     t5 = time.perf_counter()
     timings["measure"] = (t5 - t_dense) * 1000
     timings["total"] = (t5 - t0) * 1000

@@ -52,3 +52,63 @@ def test_no_ground_is_no_base():
     assert gc.y_px is None and "loose" in gc.reason
     empty = DenseDisparity(np.full((400, 300), np.nan, np.float32), STEP, (0, 0), 3000.0, 12.0)
     assert "too little ground" in find_ground_contact(empty, (450.0, 200.0, 750.0, 1280.0), 600.0, 12.0).reason
+
+
+# --- the posture from the ground plane -----------------------------------------------------------------
+F, CX, CY, B = 1500.0, 600.0, 800.0, 12.0
+
+
+def _ground_seen_by(down: np.ndarray, height_mm: float, wall_disp: float | None = None, noise: float = 0.2,
+                    seed: int = 1) -> DenseDisparity:
+    """The dense map of a flat ground seen by a camera with this 'down' at this height: d = (B / h) down .
+    (x - cx, y - cy, f). With wall_disp, a tree at one disparity stands on it down to row 1100."""
+    rng = np.random.default_rng(seed)
+    ys = (np.arange(400) * STEP)[:, None] + np.zeros((1, 300))
+    xs = (np.arange(300) * STEP)[None, :] + np.zeros((400, 1))
+    d = B / height_mm * (down[0] * (xs - CX) + down[1] * (ys - CY) + down[2] * F)
+    d[d <= 0.5] = np.nan  # towards the horizon: too far to match
+    if wall_disp is not None:
+        d[(ys < 1100) & (np.abs(xs - 600) < 300)] = wall_disp
+    d = d + rng.normal(0.0, noise, d.shape)
+    return DenseDisparity(d.astype(np.float32), STEP, (0, 0), F, B)
+
+
+@pytest.mark.parametrize("pitch,roll,height", [(0.0, 0.0, 1200.0), (8.0, -3.0, 1000.0), (-12.0, 5.0, 1600.0)])
+def test_the_ground_plane_gives_the_phones_pitch_roll_and_height(pitch, roll, height):
+    from applepheno.device.measure.ground_contact import posture_from_ground
+    from applepheno.device.measure.posture import down_from_pitch_roll
+
+    down = down_from_pitch_roll(pitch, roll)
+    g = posture_from_ground(_ground_seen_by(down, height), 1100.0, 600.0, 40.0, F, CX, CY, B)
+    assert g.reason is None
+    assert g.pitch_deg == pytest.approx(pitch, abs=0.3) and g.roll_deg == pytest.approx(roll, abs=0.3)
+    assert g.camera_height_mm == pytest.approx(height, rel=0.02)
+    assert float(np.degrees(np.arccos(np.clip(np.dot(g.down, down), -1, 1)))) < 0.4
+
+
+def test_the_tree_above_its_base_does_not_tilt_the_ground():
+    """Cells of the tree itself, at one disparity, lie above the base row and are not fitted: a fit that
+    took them (the lower part of the tree's box) would tilt the phone back by degrees."""
+    from applepheno.device.measure.ground_contact import posture_from_ground
+    from applepheno.device.measure.posture import down_from_pitch_roll
+
+    down = down_from_pitch_roll(4.0, 1.0)
+    dense = _ground_seen_by(down, 1200.0, wall_disp=7.0)
+    g = posture_from_ground(dense, 1100.0, 600.0, 40.0, F, CX, CY, B)
+    assert g.pitch_deg == pytest.approx(4.0, abs=0.3)
+    walled = posture_from_ground(dense, 700.0, 600.0, 40.0, F, CX, CY, B)  # the tree's cells taken in
+    assert walled.down is None or abs(walled.pitch_deg - 4.0) > 1.0
+
+
+def test_a_ground_no_hand_held_phone_sees_is_refused():
+    from applepheno.device.measure.ground_contact import posture_from_ground
+    from applepheno.device.measure.posture import down_from_pitch_roll
+
+    high = posture_from_ground(_ground_seen_by(down_from_pitch_roll(0.0, 0.0), 6000.0, noise=0.02), 1100.0, 600.0,
+                               40.0, F, CX, CY, B)
+    assert high.down is None and "above the ground" in high.reason
+    flat = _ground_seen_by(down_from_pitch_roll(0.0, 0.0), 1200.0)
+    flipped = DenseDisparity(flat.disparity_px[::-1].copy(), STEP, (0, 0), F, B)
+    assert posture_from_ground(flipped, 1100.0, 600.0, 40.0, F, CX, CY, B).down is None
+    empty = DenseDisparity(np.full((400, 300), np.nan, np.float32), STEP, (0, 0), F, B)
+    assert "too little ground" in posture_from_ground(empty, 1100.0, 600.0, 40.0, F, CX, CY, B).reason

@@ -77,6 +77,33 @@ def test_stereo_top_trims_a_loose_whole_tree_box(full_res_pair):
     assert stereo.tree_height.detail["top"]["method"] == "stereo" and stereo.tree_height.detail["top"]["trimmed_px"] > 0
 
 
+def test_without_gravity_the_height_is_taken_along_the_grounds_down(full_res_pair, tmp_path):
+    """A photo without capture.json's accelerometer reading still shows the ground. The plane's roll is
+    sharp (on 25 bench trees within 2 degrees of the accelerometer's, median 0.4) and its camera height a
+    hand-held one; its pitch is the weak part (median 2.4 degrees off, up to 10; on this pair about 10), so
+    only the roll is held to the accelerometer here."""
+    from applepheno.device.measure.posture import pitch_roll_deg
+    from applepheno.device.pipeline import PipelineOptions
+
+    oracle = OracleDetector(full_res_pair / "truth.json")
+    result = run_pair(full_res_pair, oracle)
+    g = result.phenotypes.tree_height.detail["ground_posture"]
+    assert result.phenotypes.tree_height.detail["posture"] == "gravity"
+    assert "reason" not in g and 300 < g["camera_height_mm"] < 2500
+    _, roll_deg = pitch_roll_deg(result.pair.gravity_main)
+    assert g["roll_deg"] == pytest.approx(roll_deg, abs=2.0)
+    bare = tmp_path / full_res_pair.name
+    shutil.copytree(full_res_pair, bare)
+    capture = json.loads((bare / "capture.json").read_text())
+    del capture["gravity"]
+    (bare / "capture.json").write_text(json.dumps(capture))
+    ground = run_pair(bare, oracle).phenotypes.tree_height
+    facing = run_pair(bare, oracle, PipelineOptions(ground_posture=False)).phenotypes.tree_height
+    assert ground.detail["posture"] == "ground plane" and facing.detail["posture"] == "none"
+    assert "angle_to_capture_gravity_deg" not in ground.detail["ground_posture"]
+    assert ground.value_mm != pytest.approx(facing.value_mm, rel=1e-4)
+
+
 def test_runtime_never_reads_truth(small_pairs, tmp_path):
     detector = load_detector(MODEL, backend="ncnn")
     pair = next(small_pairs.glob("tree_*"))

@@ -51,6 +51,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--graft-width", choices=["narrower", "box", "edges"], default="narrower",
                         help="ground diameter from the graft box's width, the silhouette edges, or the narrower "
                              "of the two (default: both err wide with a detector)")
+    parser.add_argument("--no-ground-posture", action="store_true",
+                        help="without capture.json's gravity, measure height in the plane facing the camera (the "
+                             "paper's way) instead of along the 'down' of the ground plane seen by the pair")
     parser.add_argument("--calib", type=Path, help="per-unit calibration YAML from `applepheno calibrate`")
     parser.add_argument("--self-calibrate", action="store_true", help="refine the ultra-wide rotation per pair")
     parser.add_argument("--no-capture", action="store_true", help="ignore capture.json (use the profile only)")
@@ -101,7 +104,7 @@ def _settings(args: argparse.Namespace):
         model=str(args.model), backend=args.backend, int8=str(args.int8) if args.int8 else None, threads=threads,
         conf=args.conf, nms=args.nms, trunk_stack=args.trunk_stack, mode=args.mode, trunk_method=args.trunk_method,
         tree_depth=args.tree_depth, tree_top=args.tree_top, tree_base=args.tree_base,
-        depth_check=not args.no_depth_check, graft_width=args.graft_width,
+        depth_check=not args.no_depth_check, graft_width=args.graft_width, ground_posture=not args.no_ground_posture,
         calib=str(args.calib) if args.calib else None, self_calibrate=args.self_calibrate,
         use_capture=not args.no_capture, phone=args.phone, baseline_mm=args.baseline_mm,
         overlay=args.overlay is not None)

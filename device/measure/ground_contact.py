@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from applepheno.device.measure.posture import pitch_roll_deg
 from applepheno.device.stereo.dense import DenseDisparity
 
 LOWER_FROM = 0.55  # the box's lower 45 % and the map below it hold the ground beside the stem
@@ -41,15 +42,15 @@ class GroundContact:
     cells: int = 0
 
 
-def fit_ground_plane(dense: DenseDisparity, tree_box: tuple[float, float, float, float], stem_x_px: float
-                     ) -> tuple[tuple[float, float, float] | None, float | None, int]:
-    """(a, b, c), the trimmed fit's rms and its cell count, or (None, None, n) when there is too little ground."""
-    x1, y1, x2, y2 = tree_box
-    rows, cols = dense.cells((dense.origin_px[0], y1 + LOWER_FROM * (y2 - y1), 1e9, 1e9))
+def _trimmed_plane(dense: DenseDisparity, region_px: tuple[float, float, float, float], leave_out_x: tuple[float, float]
+                   ) -> tuple[tuple[float, float, float] | None, float | None, int]:
+    """d = a x + b y + c fitted to the finite cells of a region (columns inside leave_out_x excluded), with
+    the outliers trimmed in three rounds; (None, None, n) when too few cells remain."""
+    rows, cols = dense.cells(region_px)
     d = dense.disparity_px[rows, cols]
     ys = np.broadcast_to(dense.origin_px[1] + dense.step * np.arange(rows.start, rows.stop)[:, None], d.shape)
     xs = np.broadcast_to(dense.origin_px[0] + dense.step * np.arange(cols.start, cols.stop)[None, :], d.shape)
-    keep = np.isfinite(d) & (np.abs(xs - stem_x_px) > STEM_BAND * (x2 - x1))
+    keep = np.isfinite(d) & ((xs < leave_out_x[0]) | (xs > leave_out_x[1]))
     x, y, v = xs[keep], ys[keep], d[keep]
     if v.size < MIN_CELLS:
         return None, None, int(v.size)
@@ -65,6 +66,15 @@ def fit_ground_plane(dense: DenseDisparity, tree_box: tuple[float, float, float,
     coef, *_ = np.linalg.lstsq(a[sel], v[sel], rcond=None)
     rms = float(np.sqrt(np.mean((v[sel] - a[sel] @ coef) ** 2)))
     return (float(coef[0]), float(coef[1]), float(coef[2])), rms, int(sel.sum())
+
+
+def fit_ground_plane(dense: DenseDisparity, tree_box: tuple[float, float, float, float], stem_x_px: float
+                     ) -> tuple[tuple[float, float, float] | None, float | None, int]:
+    """(a, b, c), the trimmed fit's rms and its cell count, or (None, None, n) when there is too little ground."""
+    x1, y1, x2, y2 = tree_box
+    band = STEM_BAND * (x2 - x1)
+    return _trimmed_plane(dense, (dense.origin_px[0], y1 + LOWER_FROM * (y2 - y1), 1e9, 1e9),
+                          (stem_x_px - band, stem_x_px + band))
 
 
 def find_ground_contact(dense: DenseDisparity, tree_box: tuple[float, float, float, float], stem_x_px: float,
@@ -88,3 +98,63 @@ def find_ground_contact(dense: DenseDisparity, tree_box: tuple[float, float, flo
         return GroundContact(None, f"the ground reaches the stem's disparity at row {y:.0f}, far from the box's "
                                    f"lower end ({y2:.0f})", plane, rms, n)
     return GroundContact(float(y), None, plane, rms, n)
+
+
+# Posture from the ground: a phone with no accelerometer reading (a photo from another app, no capture.json)
+# still shows the ground, and the plane's disparity coefficients are its normal. With x, y centred on the
+# principal point, a plane n . X = h (n the unit 'down', h the camera's height above it) has the disparity
+# d = (B / h) (n_x x + n_y y + n_z f), so (a, b, c0 / f) is 'down' scaled by B / h. The ranges below are a
+# handheld phone's, not tuned: an orchard photo is taken from 0.3-2.5 m above the ground, its optical axis
+# within 35 degrees of level and its roll within 35 degrees of upright.
+CAMERA_HEIGHT_MM = (300.0, 2500.0)
+MAX_TILT_DEG = 35.0
+
+
+@dataclass(frozen=True)
+class GroundPosture:
+    down: np.ndarray | None  # unit 'down' in the virtual (= upright main) camera frame, None when refused
+    camera_height_mm: float | None
+    pitch_deg: float | None
+    roll_deg: float | None
+    reason: str | None = None
+
+    def as_dict(self) -> dict:
+        out = {"camera_height_mm": None if self.camera_height_mm is None else round(self.camera_height_mm, 1),
+               "pitch_deg": None if self.pitch_deg is None else round(self.pitch_deg, 2),
+               "roll_deg": None if self.roll_deg is None else round(self.roll_deg, 2)}
+        if self.reason:
+            out["reason"] = self.reason
+        return out
+
+
+def posture_from_ground(dense: DenseDisparity, base_y_px: float, stem_x_px: float, stem_band_px: float,
+                        focal_px: float, cx_px: float, cy_px: float, baseline_mm: float, offset_px: float = 0.0
+                        ) -> GroundPosture:
+    """The camera's 'down' and height from the ground plane below the tree's base row (virtual px).
+
+    Only the rows below the base are fitted: above it the tree's own lower canopy, at one depth, would pull
+    the plane towards a wall and tilt the phone back. The map's disparities include the calibration's
+    `offset_px` (what a plane at infinity shows), removed here."""
+    plane, rms, n = _trimmed_plane(dense, (dense.origin_px[0], base_y_px, 1e9, 1e9),
+                                   (stem_x_px - stem_band_px, stem_x_px + stem_band_px))
+    if plane is None:
+        return GroundPosture(None, None, None, None, f"too little ground below the tree's base ({n} cells)")
+    if rms > MAX_RESIDUAL_PX:
+        return GroundPosture(None, None, None, None, f"the ground fit below the base is loose (rms {rms:.2f} px)")
+    a, b, c = plane
+    c0 = a * cx_px + b * cy_px + c - offset_px
+    v = np.array([a, b, c0 / focal_px])
+    norm = float(np.linalg.norm(v))
+    if b <= 0 or norm == 0:
+        return GroundPosture(None, None, None, None, "the ground below the base does not come nearer row by row")
+    down = v / norm
+    height = baseline_mm / norm
+    pitch, roll = pitch_roll_deg(down)
+    lo, hi = CAMERA_HEIGHT_MM
+    if not lo <= height <= hi:
+        why = f"the plane puts the phone {height / 1000:.2f} m above the ground (hand-held: {lo:g}-{hi:g} mm)"
+        return GroundPosture(None, height, pitch, roll, why)
+    if abs(pitch) > MAX_TILT_DEG or abs(roll) > MAX_TILT_DEG:
+        return GroundPosture(None, height, pitch, roll, f"the plane tilts the phone {pitch:.0f} deg in pitch and "
+                                                        f"{roll:.0f} in roll (allowed {MAX_TILT_DEG:g})")
+    return GroundPosture(down, height, pitch, roll)
