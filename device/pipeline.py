@@ -15,13 +15,7 @@ import numpy as np
 
 from applepheno.device.capture.pair import RecordedPair, load_images, read_pair
 from applepheno.device.geometry import Intrinsics
-from applepheno.device.measure.ground_contact import (
-    STEM_BAND,
-    GroundContact,
-    GroundPosture,
-    find_ground_contact,
-    posture_from_ground,
-)
+from applepheno.device.measure.ground_contact import STEM_BAND, GroundPosture, find_ground_contact, posture_from_ground
 from applepheno.device.measure.phenotypes import (
     MeasureOptions,
     ObjectDepth,
@@ -259,9 +253,11 @@ def dense_around_target(objects: list[ObjectDepth], vp: VirtualPair, main_cam: I
 
 
 def set_tree_base(objects: list[ObjectDepth], dense: DenseDisparity | None, vp: VirtualPair, main_cam: Intrinsics,
-                  offset_px: float = 0.0) -> tuple[list[ObjectDepth], dict | None, GroundContact | None]:
-    """The target's whole-tree box with its bottom moved to where the stem meets the ground plane of the pair;
-    what was done, and the ground contact itself (its plane also gives the posture)."""
+                  offset_px: float = 0.0, posture: bool = False
+                  ) -> tuple[list[ObjectDepth], dict | None, GroundPosture | None]:
+    """The target's whole-tree box with its bottom moved to where the stem meets the ground plane of the pair,
+    and what was done; with `posture`, also the phone's posture from the ground below that base row (below the
+    box's bottom where the base was not found)."""
     target = select_target(objects, main_cam)
     trees = [o for o in target if o.cls_name == "whole_tree"]
     depth, _ = stem_depth(target)
@@ -273,30 +269,21 @@ def set_tree_base(objects: list[ObjectDepth], dense: DenseDisparity | None, vp: 
     box_v = tuple(v * cam.main_scale for v in tree.box)
     stem_disp = cam.focal_px * cam.baseline_length_mm / depth + offset_px
     gc = find_ground_contact(dense, box_v, stem_x * cam.main_scale, stem_disp)
+    ground = None
+    if posture:
+        vi = cam.intrinsics
+        ground = posture_from_ground(dense, box_v[3] if gc.y_px is None else gc.y_px, stem_x * cam.main_scale,
+                                     STEM_BAND * (box_v[2] - box_v[0]), vi.focal_px, vi.cx_px, vi.cy_px,
+                                     cam.baseline_length_mm, offset_px)
     detail = {"method": "ground-contact", "box_bottom_px": round(tree.box[3], 1), "ground_cells": gc.cells,
               "ground_rms_px": None if gc.rms_px is None else round(gc.rms_px, 3)}
     if gc.y_px is None:
         detail["reason"] = gc.reason
-        return objects, detail, gc
+        return objects, detail, ground
     new_bottom = float(cam.to_main_px([[0.0, gc.y_px]])[0][1])
     detail["moved_px"] = round(new_bottom - tree.box[3], 1)
     based = replace(tree, box=(tree.box[0], tree.box[1], tree.box[2], new_bottom))
-    return [based if o is tree else o for o in objects], detail, gc
-
-
-def _ground_posture(objects: list[ObjectDepth], contact: GroundContact, dense: DenseDisparity, vp: VirtualPair,
-                    main_cam: Intrinsics, offset_px: float) -> GroundPosture:
-    """The posture from the ground in front of the target tree: below its base row (the ground contact's, or
-    the whole-tree box's bottom where that was not found)."""
-    cam = vp.camera
-    tree = next(o for o in select_target(objects, main_cam) if o.cls_name == "whole_tree")
-    x1, _, x2, y2 = (v * cam.main_scale for v in tree.box)
-    base_y = contact.y_px if contact.y_px is not None else y2
-    stems = [o for o in select_target(objects, main_cam) if o.cls_name in ("trunk", "graft")]
-    stem_x = (max(stems, key=lambda o: o.box[3]).center[0] * cam.main_scale if stems else (x1 + x2) / 2)
-    vi = cam.intrinsics
-    return posture_from_ground(dense, base_y, stem_x, STEM_BAND * (x2 - x1), vi.focal_px, vi.cx_px, vi.cy_px,
-                               cam.baseline_length_mm, offset_px)
+    return [based if o is tree else o for o in objects], detail, ground
 
 
 def decode_pair(pair: RecordedPair, opts: PipelineOptions):
@@ -400,12 +387,10 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     top_detail = None
     if opts.measure.tree_top == "stereo":
         objects, top_detail = trim_tree_top(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px)
-    base_detail, contact = None, None
+    base_detail, ground = None, None
     if opts.measure.tree_base == "stereo":
-        objects, base_detail, contact = set_tree_base(objects, dense, vp, pair.main.intrinsics, offset_px)
-    ground = None
-    if contact is not None and opts.ground_posture:
-        ground = _ground_posture(objects, contact, dense, vp, pair.main.intrinsics, offset_px)
+        objects, base_detail, ground = set_tree_base(objects, dense, vp, pair.main.intrinsics, offset_px,
+                                                     posture=opts.ground_posture)
     posture_from = None  # measure_height names capture.json's gravity "gravity"
     if down is None and ground is not None and ground.down is not None:
         down, posture_from = ground.down, "ground plane"
