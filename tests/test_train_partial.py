@@ -160,6 +160,18 @@ def test_build_mix_sources_and_partial_labels(tmp_path):
         assert row.astype(int).tolist() == expect
     real_labels = [read_labels(label_path(f), mix.nc) for f in mix.train if f.parent.name == "real"]
     assert all((lab[:, 0] == FRUIT).all() for lab in real_labels)
+    # two looks mixed: every image of both, none overwritten though their file names repeat
+    sim2 = make_toy_dataset(tmp_path / "sim2", n_train=4, n_val=2, size_px=160, seed=7)
+    both = load_data_config(build_mix([sim.parent, sim2.parent], real.parent, tmp_path / "mix3", tile_px=96,
+                                      seed=0, progress=False))
+    kinds = sorted(p.parent.name for p in both.train)
+    assert kinds.count("sim_tile") == 5 and kinds.count("sim_view") == 5 and len(both.val) == 2 + 2 + 2
+    assert {p.name.split("_")[0] for p in both.train if p.parent.name != "real"} == {"sim", "sim2"}
+    other = yaml.safe_load(sim2.read_text())
+    other["names"] = ["fruit", "graft", "trunk", "tree"]
+    sim2.write_text(yaml.safe_dump(other))
+    with pytest.raises(UserError, match="differ"):
+        build_mix([sim.parent, sim2.parent], real.parent, tmp_path / "mix4", tile_px=96, progress=False)
     # a held-out look is refused, as sim/dataset.py marks it, by the mix and by training
     cfg = yaml.safe_load(sim.read_text())
     cfg["applepheno"] = {"style": "heldout", "for_training": False}

@@ -13,8 +13,9 @@ Three sources, all square inputs of `--tile` px (the network input of the fine-t
              window's labels and marked as not covered.
   sim_view/  the whole simulator image, which the loader shrinks to `--tile` px: every class labelled, the tree
              at half its deployed scale.
-The simulator's train images are split between sim_tile and sim_view at random (`--seed`), half each; val takes
-the real val photos and the simulator's val images as views. A simulator dataset whose data.yaml says
+The simulator's train images (of every `--sim` given, e.g. the default look and the random one) are split
+between sim_tile and sim_view at random (`--seed`), half each; val takes the real val photos and the
+simulator's val images as views. A simulator dataset whose data.yaml says
 `for_training: false` (the held-out look, sim/styles.py) is refused, as `applepheno train` refuses it.
 manifest.csv lists every image's source.
 """
@@ -93,11 +94,15 @@ def window(labels: np.ndarray, img_wh: tuple[int, int], tile_px: int, tree_cls: 
     return (x0, y0), rows
 
 
-def build_mix(sim: Path, real: Path, out: Path, tile_px: int = 640, seed: int = 0, tile_share: float = 0.5,
-              progress: bool = True) -> Path:
-    sim_cfg, real_cfg = load_data_config(sim), load_data_config(real)
-    refuse_held_out(sim_cfg.yaml_path)
-    names = sim_cfg.names
+def build_mix(sim: Path | list[Path], real: Path, out: Path, tile_px: int = 640, seed: int = 0,
+              tile_share: float = 0.5, progress: bool = True) -> Path:
+    sims = [sim] if isinstance(sim, Path) else list(sim)
+    sim_cfgs, real_cfg = [load_data_config(s) for s in sims], load_data_config(real)
+    for cfg in sim_cfgs:
+        refuse_held_out(cfg.yaml_path)
+        if cfg.names != sim_cfgs[0].names:
+            raise UserError(f"{cfg.yaml_path}: classes {cfg.names} differ from {sim_cfgs[0].yaml_path}'s")
+    names = sim_cfgs[0].names
     real_ids = _names_to_ids(real_cfg.names, names, real_cfg.yaml_path)
     tree_cls = names.index("whole_tree") if "whole_tree" in names else None
     real_cover = sorted(set(real_ids.values()))
@@ -116,18 +121,23 @@ def build_mix(sim: Path, real: Path, out: Path, tile_px: int = 640, seed: int = 
             _write_labels(label_path(dst), lab)
             manifest.append((f"{split}/real/{f.name}", "real", str(f), ""))
 
+    # with several simulator sets, each image's name carries its set's folder: their file names may repeat
+    prefix = {f: (f"{cfg.root.name}_" if len(sim_cfgs) > 1 else "") for cfg in sim_cfgs for f in cfg.train + cfg.val}
+
     def add_view(split: str, f: Path) -> None:
-        dst = out / "images" / split / "sim_view" / f.name
+        name = prefix[f] + f.name
+        dst = out / "images" / split / "sim_view" / name
         _link(f, dst)
         _write_labels(label_path(dst), read_labels(label_path(f), len(names)))
-        manifest.append((f"{split}/sim_view/{f.name}", "sim_view", str(f), ""))
+        manifest.append((f"{split}/sim_view/{name}", "sim_view", str(f), ""))
 
     add_real("train", real_cfg.train)
     add_real("val", real_cfg.val)
-    order = rng.permutation(len(sim_cfg.train))
+    sim_train = [f for cfg in sim_cfgs for f in cfg.train]
+    order = rng.permutation(len(sim_train))
     n_tiles = int(round(tile_share * len(order)))
     for j, k in enumerate(order):
-        f = sim_cfg.train[k]
+        f = sim_train[k]
         if j >= n_tiles:
             add_view("train", f)
             continue
@@ -137,7 +147,7 @@ def build_mix(sim: Path, real: Path, out: Path, tile_px: int = 640, seed: int = 
         tile = np.full((tile_px, tile_px, 3), 114, np.uint8)
         crop = img[y0:y0 + tile_px, x0:x0 + tile_px]
         tile[:crop.shape[0], :crop.shape[1]] = crop
-        dst = out / "images" / "train" / "sim_tile" / (f.stem + ".jpg")
+        dst = out / "images" / "train" / "sim_tile" / (prefix[f] + f.stem + ".jpg")
         dst.parent.mkdir(parents=True, exist_ok=True)
         tmp = dst.with_name(dst.stem + ".tmp.jpg")
         cv2.imwrite(str(tmp), tile, [cv2.IMWRITE_JPEG_QUALITY, 95])
@@ -146,7 +156,7 @@ def build_mix(sim: Path, real: Path, out: Path, tile_px: int = 640, seed: int = 
         manifest.append((f"train/sim_tile/{dst.name}", "sim_tile", str(f), f"{x0},{y0}"))
         if progress and (j + 1) % 100 == 0:
             print(f"  {j + 1}/{n_tiles} windows", file=sys.stderr)
-    for f in sim_cfg.val:
+    for f in (f for cfg in sim_cfgs for f in cfg.val):
         add_view("val", f)
 
     real_names, tile_names = [names[k] for k in real_cover], [names[k] for k in tile_cover]
@@ -156,8 +166,9 @@ def build_mix(sim: Path, real: Path, out: Path, tile_px: int = 640, seed: int = 
         "partial_labels": {"images/train/real": real_names, "images/val/real": real_names,
                            "images/train/sim_tile": tile_names},
     }
-    header = (f"# mix of {sim_cfg.yaml_path} and {real_cfg.yaml_path} (tile {tile_px} px, tile share "
-              f"{tile_share}, seed {seed}); python -m applepheno.train.mix\n")
+    sources = ", ".join(str(c.yaml_path) for c in sim_cfgs)
+    header = (f"# mix of {sources} and {real_cfg.yaml_path} (tile {tile_px} px, tile share {tile_share}, "
+              f"seed {seed}); python -m applepheno.train.mix\n")
     (out / "data.yaml").write_text(header + yaml.safe_dump(data, sort_keys=False))
     with open(out / "manifest.csv", "w", newline="") as fh:
         wr = csv.writer(fh)
@@ -172,7 +183,8 @@ def build_mix(sim: Path, real: Path, out: Path, tile_px: int = 640, seed: int = 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m applepheno.train.mix", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--sim", required=True, type=Path, help="simulator dataset (folder with data.yaml)")
+    ap.add_argument("--sim", required=True, type=Path, action="append",
+                    help="simulator dataset (folder with data.yaml); repeat to mix several looks")
     ap.add_argument("--real", required=True, type=Path, help="real photos, YOLO layout (e.g. AppleBBCH81)")
     ap.add_argument("--out", required=True, type=Path, help="new dataset folder (replaced if present)")
     ap.add_argument("--tile", type=int, default=640, help="window and input size in px (default 640)")
