@@ -66,10 +66,29 @@ def read_labels(path: Path, width: int, height: int) -> np.ndarray:
     return np.stack((a[:, 0], xc - w / 2, yc - h / 2, xc + w / 2, yc + h / 2), 1)
 
 
+def _inside_trees(dets: np.ndarray, labels: np.ndarray, tree_cls: int) -> tuple[np.ndarray, np.ndarray]:
+    """Keep the tree rows, and the other rows whose box centre lies in a labelled tree box (labels: cls x1 y1
+    x2 y2; detections: x1 y1 x2 y2 score cls)."""
+    trees = labels[labels[:, 0] == tree_cls, 1:5]
+
+    def inside(xyxy: np.ndarray) -> np.ndarray:
+        cx, cy = (xyxy[:, 0] + xyxy[:, 2]) / 2, (xyxy[:, 1] + xyxy[:, 3]) / 2
+        return np.any((cx[:, None] >= trees[None, :, 0]) & (cx[:, None] <= trees[None, :, 2])
+                      & (cy[:, None] >= trees[None, :, 1]) & (cy[:, None] <= trees[None, :, 3]), 1)
+
+    keep_l = (labels[:, 0] == tree_cls) | inside(labels[:, 1:5])
+    keep_d = (dets[:, 5] == tree_cls) | inside(dets[:, :4])
+    return dets[keep_d], labels[keep_l]
+
+
 def detector_map50(sidecar: str | Path, backend: str, data_yaml: str | Path, split: str = "val",
-                   threads: int = 2, limit: int | None = None, trunk_stack: bool = True) -> dict:
+                   threads: int = 2, limit: int | None = None, trunk_stack: bool = True,
+                   two_pass: object | None = None, inside_tree: bool = False) -> dict:
     """mAP@0.5 (and per-class AP@0.5) of the exported detector on the split; trunk stacks re-tiled as
-    `applepheno val` does by default, unless trunk_stack is False."""
+    `applepheno val` does by default, unless trunk_stack is False. With `two_pass` (TwoPassSettings) the
+    detector runs as device/detect/two_pass.py lays it out, and the mean network input per image comes back.
+    With `inside_tree`, labels and detections of the other classes count only when their centre lies inside a
+    labelled whole-tree box: what measuring a tree uses (a neighbour's fruit is not the target's)."""
     import cv2
 
     from applepheno.device.detect.detector import load_detector
@@ -81,18 +100,31 @@ def detector_map50(sidecar: str | Path, backend: str, data_yaml: str | Path, spl
         raise UserError(f"{data_yaml}: the '{split}' split has no images")
     det = load_detector(sidecar, backend=backend, threads=threads, conf_thres=VAL_CONF, iou_thres=VAL_IOU)
     det.trunk_stack = TrunkStackSettings() if trunk_stack else None
+    base, pixels = det, []
+    if two_pass is not None:
+        from applepheno.device.detect.two_pass import TwoPassDetector
+
+        det = TwoPassDetector(base, two_pass)
     stats = []
     for img_path in images:
         img = cv2.imread(str(img_path), cv2.IMREAD_COLOR)
         if img is None:
             raise UserError(f"{img_path}: cannot decode image")
         dets = det(img)
+        pixels.append(sum(h * w for h, w in det.last_inputs) if two_pass is not None else int(np.prod(
+            base.input_hw_for(*img.shape[:2]))))
         d = np.asarray([[*x.box, x.score, x.cls] for x in dets], dtype=np.float64).reshape(-1, 6)
-        stats.append((d, read_labels(label_path(img_path), img.shape[1], img.shape[0])))
+        labels = read_labels(label_path(img_path), img.shape[1], img.shape[0])
+        if inside_tree and "whole_tree" in base.spec.names:
+            tree = base.spec.names.index("whole_tree")
+            d, labels = _inside_trees(d, labels, tree)
+        stats.append((d, labels))
     m = compute_metrics(stats, det.spec.names)
     return {"map50": round(m.map50, 4), "map50_95": round(m.map, 4),
             "ap50_per_class": {n: (None if not m.present[c] else round(float(m.ap[c, 0]), 4))
                                for c, n in enumerate(m.names)},
             "images": len(images), "split": split, "data": str(data_yaml), "backend": backend,
             "sidecar": str(sidecar), "conf_thres": VAL_CONF, "iou_thres": VAL_IOU,
-            "trunk_stack": det.trunk_stack.describe() if det.trunk_stack else "raw trunk boxes"}
+            "trunk_stack": base.trunk_stack.describe() if base.trunk_stack else "raw trunk boxes",
+            "input_px_mean": round(float(np.mean(pixels))),
+            "two_pass": None if two_pass is None else two_pass.as_dict()}

@@ -44,6 +44,7 @@ class ModelSpec:
     scale: float
     pad_color: tuple[int, int, int]
     files: dict[str, str]
+    two_pass: dict | None = None  # device/detect/two_pass.py's settings, where the model runs in two passes
 
     @property
     def nc(self) -> int:
@@ -81,7 +82,8 @@ def read_spec(sidecar: str | Path) -> ModelSpec:
                          [str(b) for b in meta["output_blobs"]], str(pre.get("channel_order", "RGB")),
                          float(pre.get("scale", 1 / 255.0)),
                          tuple(int(c) for c in pre.get("letterbox_color", (114, 114, 114))),
-                         {str(k): str(v) for k, v in (meta.get("files") or {}).items()})
+                         {str(k): str(v) for k, v in (meta.get("files") or {}).items()},
+                         dict(meta["two_pass"]) if meta.get("two_pass") else None)
     except (KeyError, TypeError, ValueError) as exc:
         raise UserError(f"{sidecar}: malformed sidecar ({exc.__class__.__name__}: {exc})") from exc
     if meta.get("output_layout", "raw_conv") != "raw_conv":
@@ -234,7 +236,15 @@ class Detector:
         return h, w
 
     def __call__(self, image_bgr: np.ndarray) -> list[Detection]:
-        chw, lb = preprocess(image_bgr, self.spec, self.input_hw_for(*image_bgr.shape[:2]))
+        return self.detect(image_bgr)
+
+    def detect(self, image_bgr: np.ndarray, input_hw: tuple[int, int] | None = None) -> list[Detection]:
+        """Detections at the sidecar's input (turned for a photo held the other way), or at `input_hw`, which
+        only a runtime with free input shapes takes."""
+        if input_hw is not None and not self.free_input_shape and tuple(input_hw) != tuple(self.spec.input_hw):
+            raise UserError(f"{self.spec.sidecar}: the {self.backend} model takes {self.spec.input_hw} only, "
+                            f"not {tuple(input_hw)}")
+        chw, lb = preprocess(image_bgr, self.spec, input_hw or self.input_hw_for(*image_bgr.shape[:2]))
         rescue = bool(self.rescue_classes) and self.rescue_conf < self.conf_thres
         thres = np.full(self.spec.nc, self.conf_thres, dtype=np.float32)
         if rescue:  # only the rescued classes are decoded down to the floor: the others' NMS stays small
@@ -352,10 +362,27 @@ class OpenCVDetector(Detector):
 
 
 def load_detector(model_path: str | Path, backend: str = "ncnn", threads: int = 2, conf_thres: float = 0.25,
-                  iou_thres: float = 0.45) -> Detector:
-    """A ready detector for the model at `model_path` (sidecar, model file, or a folder with one sidecar)."""
+                  iou_thres: float = 0.45, passes: str = "auto"):
+    """A ready detector for the model at `model_path` (sidecar, model file, or a folder with one sidecar).
+
+    passes: "auto" runs the two passes of device/detect/two_pass.py where the sidecar has `two_pass:`
+    settings, "single" always one pass at the sidecar's input."""
     if backend not in BACKENDS:
         raise UserError(f"backend {backend!r}: choose one of {', '.join(BACKENDS)}")
+    if passes not in ("auto", "single"):
+        raise UserError(f"passes {passes!r}: choose auto or single")
     spec = read_spec(find_sidecar(model_path))
     cls = {"ncnn": NcnnDetector, "onnxruntime": OnnxRuntimeDetector, "opencv": OpenCVDetector}[backend]
-    return cls(spec, threads=threads, conf_thres=conf_thres, iou_thres=iou_thres)
+    det = cls(spec, threads=threads, conf_thres=conf_thres, iou_thres=iou_thres)
+    if passes == "single" or not spec.two_pass:
+        return det
+    from applepheno.device.detect.two_pass import TwoPassDetector, TwoPassSettings
+
+    if not det.free_input_shape:
+        raise UserError(f"{spec.sidecar}: a two-pass model needs a runtime that takes any input shape (ncnn or "
+                        f"opencv); this {backend} export is fixed at {spec.input_hw}")
+    try:
+        settings = TwoPassSettings.from_sidecar(spec.two_pass)
+    except TypeError as exc:
+        raise UserError(f"{spec.sidecar}: malformed two_pass settings ({exc})") from exc
+    return TwoPassDetector(det, settings)

@@ -1,0 +1,147 @@
+"""Two passes instead of one large one: the whole view small for the tree, the canopy at full detector scale.
+
+A single 1280x960 pass spends most of its work on sky, ground and the neighbours. The whole-tree box is large
+and a 640x480 view serves it (a model trained on 640 px views of the photo finds it best there). Fruit, graft
+and trunk sections are small and want the 1280 px scale, but only inside the target's canopy. So:
+
+1. the whole photo letterboxed to `view_hw` gives the classes of `view_classes` (the whole tree);
+2. the photo at `fine_long_px` on its long side is cut into windows over the best whole-tree box (with
+   `margin` of its size around it, the whole frame when no tree is found), each window run at its own size,
+   and gives every other class; windows overlap by `overlap_px` (at the fine scale), more than the largest
+   fruit, so no fruit is only ever seen cut, and their boxes go through one class-wise NMS.
+
+The cost follows the canopy, not the frame (`cost_gflops` says how much for a given photo). The settings travel
+in the model's sidecar under `two_pass:` and are read by `TwoPassSettings.from_sidecar`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from applepheno.device.detect.detector import Detection, Detector
+from applepheno.device.detect.nms import batched_nms
+
+
+@dataclass(frozen=True)
+class TwoPassSettings:
+    view_hw: tuple[int, int] = (640, 480)  # (long, short) of the whole-view input; turned for a landscape photo
+    view_classes: tuple[str, ...] = ("whole_tree",)
+    fine_long_px: int = 1280  # the long side the photo has at the scale the fine windows are cut
+    window_px: int = 640  # the longest window side at that scale (a multiple of 32); a larger region is tiled
+    overlap_px: int = 96  # between neighbouring windows, at the fine scale
+    margin: float = 0.05  # around the whole-tree box, as a share of its width and height
+
+    @classmethod
+    def from_sidecar(cls, meta: dict | None) -> TwoPassSettings | None:
+        if not meta:
+            return None
+        unknown = sorted(set(meta) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise TypeError(f"unknown key(s) {', '.join(unknown)}")
+        known = dict(meta)
+        for key in ("view_hw", "view_classes"):
+            if key in known:
+                known[key] = tuple(known[key])
+        return cls(**known)
+
+    def as_dict(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
+def _spans(lo: float, hi: float, size: int, overlap: int, limit: int) -> list[tuple[int, int]]:
+    """Windows of at most `size` px covering [lo, hi) inside [0, limit), overlapping by `overlap`, evenly laid."""
+    lo, hi = max(0, int(math.floor(lo))), min(limit, int(math.ceil(hi)))
+    length = hi - lo
+    if length <= size:
+        return [(lo, hi)]
+    n = math.ceil((length - overlap) / (size - overlap))
+    step = (length - size) / (n - 1)
+    return [(lo + round(k * step), lo + round(k * step) + size) for k in range(n)]
+
+
+def _to_stride(a: int, c: int, limit: int, stride: int = 32) -> tuple[int, int]:
+    """The span widened to a multiple of the network's stride (centred, kept inside the image), so that the
+    window runs at exactly the fine scale, without a resize."""
+    size = min(int(math.ceil((c - a) / stride) * stride), limit // stride * stride)
+    a = int(np.clip(round((a + c - size) / 2), 0, limit - size))
+    return a, a + size
+
+
+def windows(region_px: tuple[float, float, float, float], image_wh: tuple[int, int], s: TwoPassSettings
+            ) -> list[tuple[int, int, int, int]]:
+    """The fine-scale windows (x1, y1, x2, y2, in fine-scale px, sides multiples of 32) over a region of the
+    fine-scale image."""
+    x1, y1, x2, y2 = region_px
+    w, h = image_wh
+    rows = [_to_stride(b, d, h) for b, d in _spans(y1, y2, s.window_px, s.overlap_px, h)]
+    cols = [_to_stride(a, c, w) for a, c in _spans(x1, x2, s.window_px, s.overlap_px, w)]
+    return [(a, b, c, d) for (b, d) in rows for (a, c) in cols]
+
+
+class TwoPassDetector:
+    """Wraps a backend's detector; calls like one, returns boxes in original-image px."""
+
+    def __init__(self, base: Detector, settings: TwoPassSettings):
+        if not base.free_input_shape:
+            raise ValueError(f"{base.backend}: this model takes one input shape only; the two passes need any")
+        self.base, self.settings = base, settings
+        self.spec = base.spec
+        self.last_inputs: list[tuple[int, int]] = []  # the network inputs (h, w) of the last call
+
+    # the one-pass detector's settings (backend, thresholds, NMS, trunk stacks) are the wrapped one's
+    def __getattr__(self, name: str):
+        return getattr(self.__dict__["base"], name)
+
+    def __setattr__(self, name: str, value) -> None:
+        if name in ("base", "settings", "spec", "last_inputs"):
+            object.__setattr__(self, name, value)
+        else:
+            setattr(self.base, name, value)
+
+    def __call__(self, image_bgr: np.ndarray) -> list[Detection]:
+        import cv2
+
+        s, base = self.settings, self.base
+        h, w = image_bgr.shape[:2]
+        long_, short = s.view_hw
+        view_hw = (long_, short) if h >= w else (short, long_)
+        view = [d for d in base.detect(image_bgr, view_hw) if d.name in s.view_classes]
+        self.last_inputs = [view_hw]
+        trees = [d for d in view if d.name == "whole_tree"]
+        scale = s.fine_long_px / max(h, w)  # fine px per original px
+        fine = image_bgr if scale == 1 else cv2.resize(image_bgr, (round(w * scale), round(h * scale)),
+                                                       interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
+        fh, fw = fine.shape[:2]
+        if trees:
+            x1, y1, x2, y2 = (v * scale for v in max(trees, key=lambda d: d.score).box)
+            mx, my = s.margin * (x2 - x1), s.margin * (y2 - y1)
+            region = (x1 - mx, y1 - my, x2 + mx, y2 + my)
+        else:
+            region = (0, 0, fw, fh)
+        boxes, scores, classes = [], [], []
+        for a, b, c, d in windows(region, (fw, fh), s):
+            hw = (d - b, c - a)
+            self.last_inputs.append(hw)
+            for det in base.detect(fine[b:d, a:c], hw):
+                if det.name in s.view_classes:
+                    continue
+                bx1, by1, bx2, by2 = det.box
+                boxes.append(((bx1 + a) / scale, (by1 + b) / scale, (bx2 + a) / scale, (by2 + b) / scale))
+                scores.append(det.score)
+                classes.append(det.cls)
+        if not boxes:
+            return view
+        xyxy, score, cls = np.asarray(boxes), np.asarray(scores), np.asarray(classes)
+        keep = batched_nms(xyxy, score, cls, base.iou_thres)
+        names = self.spec.names
+        fine_dets = [Detection(int(cls[i]), names[int(cls[i])], float(score[i]), tuple(float(v) for v in xyxy[i]))
+                     for i in keep]
+        return view + fine_dets
+
+    def cost_gflops(self, gflops_per_px: float) -> float:
+        """The last call's cost, given the network's GFLOPs per input pixel (e.g. 47.3 / (1280 * 960))."""
+        return gflops_per_px * sum(hh * ww for hh, ww in self.last_inputs)
+
