@@ -32,7 +32,10 @@ class TwoPassSettings:
     fine_long_px: int = 1280  # the long side the photo has at the scale the fine windows are cut
     window_px: int = 640  # the longest window side at that scale (a multiple of 32); a larger region is tiled
     overlap_px: int = 96  # between neighbouring windows, at the fine scale
-    margin: float = 0.05  # around the whole-tree box, as a share of its width and height
+    # around the whole-tree box, as a share of its width and height. Chosen on the first 12 default-look val
+    # images, counting fruit inside the labelled tree (runs/twopass_try.py): 0.05 lost 2.1 points of fruit AP
+    # against one 1280 pass (fruit at the crown's edge, outside the view pass's box), 0.10 lost 0.5
+    margin: float = 0.10
 
     @classmethod
     def from_sidecar(cls, meta: dict | None) -> TwoPassSettings | None:
