@@ -71,15 +71,9 @@ def run_ncnn(args: argparse.Namespace) -> int:
     hw = _imgsz(args.imgsz, args.weights)
     sidecar = export_ncnn(args.weights, args.out, hw, fp16=args.fp16, with_pnnx=args.pnnx)
     if args.two_pass:
-        import yaml
+        from applepheno.device.detect.two_pass import mark_sidecar
 
-        from applepheno.device.detect.two_pass import TwoPassSettings
-
-        text = sidecar.read_text() + yaml.safe_dump({"two_pass": TwoPassSettings().as_dict()}, sort_keys=False,
-                                                    default_flow_style=None)
-        tmp = sidecar.with_name(f".{sidecar.name}.tmp")
-        tmp.write_text(text)
-        tmp.replace(sidecar)
+        mark_sidecar(sidecar)
     stem = sidecar.stem
     names = [f"{stem}.onnx", f"{stem}.param", f"{stem}.bin", f"{stem}.{'fp32' if args.fp16 else 'fp16'}.bin",
              sidecar.name] + ([f"pnnx/{stem}.param", f"pnnx/{stem}.bin"] if args.pnnx else [])

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from applepheno.device.detect.detector import load_detector
-from applepheno.device.detect.two_pass import TwoPassDetector, TwoPassSettings, windows
+from applepheno.device.detect.two_pass import TwoPassDetector, TwoPassSettings, mark_sidecar, windows
 from applepheno.errors import UserError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -94,9 +94,10 @@ def test_settings_travel_in_the_sidecar(tmp_path):
     for f in MODEL.parent.glob("yolov5s-apple.*"):
         if f.suffix in (".param", ".bin", ".onnx"):
             shutil.copy(f, tmp_path / f.name)
-    meta = yaml.safe_load(MODEL.read_text())
-    meta["two_pass"] = s.as_dict()
-    (tmp_path / MODEL.name).write_text(yaml.safe_dump(meta))
+    shutil.copy(MODEL, tmp_path / MODEL.name)
+    mark_sidecar(tmp_path / MODEL.name, s)  # what `export ncnn --two-pass` does
+    meta = yaml.safe_load((tmp_path / MODEL.name).read_text())
+    assert meta["files"] == yaml.safe_load(MODEL.read_text())["files"]
     det = load_detector(tmp_path / MODEL.name, "ncnn")
     assert isinstance(det, TwoPassDetector) and det.settings == s
     det.merge_nms = False  # settings of the one pass reach the wrapped detector

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -148,3 +149,15 @@ class TwoPassDetector:
         """The last call's cost, given the network's GFLOPs per input pixel (e.g. 47.3 / (1280 * 960))."""
         return gflops_per_px * sum(hh * ww for hh, ww in self.last_inputs)
 
+
+def mark_sidecar(sidecar: str | Path, settings: TwoPassSettings | None = None) -> Path:
+    """Add (or replace) the `two_pass:` settings of an exported model's sidecar, written whole."""
+    import yaml
+
+    sidecar = Path(sidecar)
+    meta = yaml.safe_load(sidecar.read_text())
+    meta["two_pass"] = (settings or TwoPassSettings()).as_dict()
+    tmp = sidecar.with_name(f".{sidecar.name}.tmp")
+    tmp.write_text(yaml.safe_dump(meta, sort_keys=False, default_flow_style=None, width=120))
+    tmp.replace(sidecar)
+    return sidecar
