@@ -88,7 +88,8 @@ def detector_map50(sidecar: str | Path, backend: str, data_yaml: str | Path, spl
     `applepheno val` does by default, unless trunk_stack is False. With `two_pass` (TwoPassSettings) the
     detector runs as device/detect/two_pass.py lays it out, and the mean network input per image comes back.
     With `inside_tree`, labels and detections of the other classes count only when their centre lies inside a
-    labelled whole-tree box: what measuring a tree uses (a neighbour's fruit is not the target's)."""
+    labelled whole-tree box: what measuring a tree uses (a neighbour's fruit is not the target's); the scores
+    over every label then come back under "all_labels"."""
     import cv2
 
     from applepheno.device.detect.detector import load_detector
@@ -98,14 +99,15 @@ def detector_map50(sidecar: str | Path, backend: str, data_yaml: str | Path, spl
     images = split_images(data_yaml, split)[:limit]
     if not images:
         raise UserError(f"{data_yaml}: the '{split}' split has no images")
-    det = load_detector(sidecar, backend=backend, threads=threads, conf_thres=VAL_CONF, iou_thres=VAL_IOU)
+    det = load_detector(sidecar, backend=backend, threads=threads, conf_thres=VAL_CONF, iou_thres=VAL_IOU,
+                        passes="single")
     det.trunk_stack = TrunkStackSettings() if trunk_stack else None
     base, pixels = det, []
     if two_pass is not None:
         from applepheno.device.detect.two_pass import TwoPassDetector
 
         det = TwoPassDetector(base, two_pass)
-    stats = []
+    stats, stats_all = [], []
     for img_path in images:
         img = cv2.imread(str(img_path), cv2.IMREAD_COLOR)
         if img is None:
@@ -115,14 +117,18 @@ def detector_map50(sidecar: str | Path, backend: str, data_yaml: str | Path, spl
             base.input_hw_for(*img.shape[:2]))))
         d = np.asarray([[*x.box, x.score, x.cls] for x in dets], dtype=np.float64).reshape(-1, 6)
         labels = read_labels(label_path(img_path), img.shape[1], img.shape[0])
+        stats_all.append((d, labels))
         if inside_tree and "whole_tree" in base.spec.names:
-            tree = base.spec.names.index("whole_tree")
-            d, labels = _inside_trees(d, labels, tree)
+            d, labels = _inside_trees(d, labels, base.spec.names.index("whole_tree"))
         stats.append((d, labels))
-    m = compute_metrics(stats, det.spec.names)
-    return {"map50": round(m.map50, 4), "map50_95": round(m.map, 4),
-            "ap50_per_class": {n: (None if not m.present[c] else round(float(m.ap[c, 0]), 4))
-                               for c, n in enumerate(m.names)},
+
+    def summary(st: list) -> dict:
+        m = compute_metrics(st, base.spec.names)
+        return {"map50": round(m.map50, 4), "map50_95": round(m.map, 4),
+                "ap50_per_class": {n: (None if not m.present[c] else round(float(m.ap[c, 0]), 4))
+                                   for c, n in enumerate(m.names)}}
+
+    return {**summary(stats), "all_labels": summary(stats_all) if inside_tree else None,
             "images": len(images), "split": split, "data": str(data_yaml), "backend": backend,
             "sidecar": str(sidecar), "conf_thres": VAL_CONF, "iou_thres": VAL_IOU,
             "trunk_stack": base.trunk_stack.describe() if base.trunk_stack else "raw trunk boxes",
