@@ -74,6 +74,17 @@ def test_two_passes_find_the_single_passs_fruit_in_the_canopy(photo):
     assert found >= 0.85 * len(fruit_ref)  # the same network at the same scale sees the same fruit
 
 
+def test_the_frame_region_with_one_large_window_is_the_single_pass(photo):
+    """region "frame" with a window as large as the fine image: the fine classes are exactly the one pass's."""
+    single = load_detector(MODEL, "ncnn", conf_thres=0.25)
+    two = TwoPassDetector(load_detector(MODEL, "ncnn", conf_thres=0.25),
+                          TwoPassSettings(view_hw=(1280, 960), region="frame", window_px=1280))
+    fine = sorted((d.cls, d.box) for d in two(photo) if d.name != "whole_tree")
+    ref = sorted((d.cls, d.box) for d in single(photo) if d.name != "whole_tree")
+    assert two.last_inputs == [(1280, 960), (1280, 960)]
+    assert len(fine) == len(ref) and all(a[0] == b[0] and np.allclose(a[1], b[1], atol=1.0) for a, b in zip(fine, ref))
+
+
 def test_a_fixed_shape_model_refuses_other_inputs():
     det = load_detector(MODEL, "onnxruntime")
     assert not det.free_input_shape  # the shipped ONNX is exported at 1280x960 exactly

@@ -6,9 +6,10 @@ and trunk sections are small and want the 1280 px scale, but only inside the tar
 
 1. the whole photo letterboxed to `view_hw` gives the classes of `view_classes` (the whole tree);
 2. the photo at `fine_long_px` on its long side is cut into windows over the best whole-tree box (with
-   `margin` of its size around it, the whole frame when no tree is found), each window run at its own size,
-   and gives every other class; windows overlap by `overlap_px` (at the fine scale), more than the largest
-   fruit, so no fruit is only ever seen cut, and their boxes go through one class-wise NMS.
+   `margin` of its size around it, the whole frame when no tree is found or `region` is "frame"), each
+   window run at its own size, and gives every other class; windows overlap by `overlap_px` (at the fine
+   scale), more than the largest fruit, so no fruit is only ever seen cut, and their boxes go through one
+   class-wise NMS.
 
 The cost follows the canopy, not the frame (`cost_gflops` says how much for a given photo). The settings travel
 in the model's sidecar under `two_pass:` and are read by `TwoPassSettings.from_sidecar`.
@@ -37,6 +38,10 @@ class TwoPassSettings:
     # images, counting fruit inside the labelled tree (runs/twopass_try.py): 0.05 lost 2.1 points of fruit AP
     # against one 1280 pass (fruit at the crown's edge, outside the view pass's box), 0.10 lost 0.5
     margin: float = 0.10
+    drop_cut: bool = True  # leave out boxes cut at an edge shared with another window (see __call__)
+    # "tree": windows over the view's best whole-tree box (the cost follows the canopy, but a misplaced box
+    # loses the crown's parts); "frame": over the whole photo (with window_px >= fine_long_px, one fine pass)
+    region: str = "tree"
 
     @classmethod
     def from_sidecar(cls, meta: dict | None) -> TwoPassSettings | None:
@@ -46,6 +51,8 @@ class TwoPassSettings:
         if unknown:
             raise TypeError(f"unknown key(s) {', '.join(unknown)}")
         known = dict(meta)
+        if known.get("region", "tree") not in ("tree", "frame"):
+            raise TypeError(f"region {known['region']!r}: tree or frame")
         for key in ("view_hw", "view_classes"):
             if key in known:
                 known[key] = tuple(known[key])
@@ -64,6 +71,15 @@ def _spans(lo: float, hi: float, size: int, overlap: int, limit: int) -> list[tu
     n = math.ceil((length - overlap) / (size - overlap))
     step = (length - size) / (n - 1)
     return [(lo + round(k * step), lo + round(k * step) + size) for k in range(n)]
+
+
+def _cut_at_inner_edge(box: tuple[float, float, float, float], window_wh: tuple[int, int],
+                       inner: tuple[bool, bool, bool, bool], overlap_px: int, touch_px: float = 2.0) -> bool:
+    x1, y1, x2, y2 = box
+    w, h = window_wh
+    small_x, small_y = x2 - x1 < overlap_px, y2 - y1 < overlap_px
+    return bool((inner[0] and x1 <= touch_px and small_x) or (inner[2] and x2 >= w - touch_px and small_x)
+                or (inner[1] and y1 <= touch_px and small_y) or (inner[3] and y2 >= h - touch_px and small_y))
 
 
 def _to_stride(a: int, c: int, limit: int, stride: int = 32) -> tuple[int, int]:
@@ -118,22 +134,34 @@ class TwoPassDetector:
         scale = s.fine_long_px / max(h, w)  # fine px per original px
         fine = image_bgr if scale == 1 else cv2.resize(image_bgr, (round(w * scale), round(h * scale)),
                                                        interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
+        # padded, centred, to the network's stride as a letterbox pads it: a side of 955 px is read whole
+        ph, pw = (int(math.ceil(v / 32.0) * 32) for v in fine.shape[:2])
+        oy, ox = (ph - fine.shape[0]) // 2, (pw - fine.shape[1]) // 2
+        if (ph, pw) != fine.shape[:2]:
+            fine = cv2.copyMakeBorder(fine, oy, ph - fine.shape[0] - oy, ox, pw - fine.shape[1] - ox,
+                                      cv2.BORDER_CONSTANT, value=self.spec.pad_color)
         fh, fw = fine.shape[:2]
-        if trees:
+        if trees and s.region == "tree":
             x1, y1, x2, y2 = (v * scale for v in max(trees, key=lambda d: d.score).box)
             mx, my = s.margin * (x2 - x1), s.margin * (y2 - y1)
-            region = (x1 - mx, y1 - my, x2 + mx, y2 + my)
+            region = (x1 - mx + ox, y1 - my + oy, x2 + mx + ox, y2 + my + oy)
         else:
             region = (0, 0, fw, fh)
         boxes, scores, classes = [], [], []
         for a, b, c, d in windows(region, (fw, fh), s):
             hw = (d - b, c - a)
             self.last_inputs.append(hw)
+            # edges shared with another window: a box cut there and smaller than the overlap is whole in the
+            # neighbour, so the cut copy (a false positive at a loose IoU) is left out
+            inner = (a > 0, b > 0, c < fw, d < fh)
             for det in base.detect(fine[b:d, a:c], hw):
                 if det.name in s.view_classes:
                     continue
                 bx1, by1, bx2, by2 = det.box
-                boxes.append(((bx1 + a) / scale, (by1 + b) / scale, (bx2 + a) / scale, (by2 + b) / scale))
+                if s.drop_cut and _cut_at_inner_edge(det.box, (c - a, d - b), inner, s.overlap_px):
+                    continue
+                ax, by = a - ox, b - oy
+                boxes.append(((bx1 + ax) / scale, (by1 + by) / scale, (bx2 + ax) / scale, (by2 + by) / scale))
                 scores.append(det.score)
                 classes.append(det.cls)
         if not boxes:
