@@ -41,10 +41,11 @@ def register(parser: argparse.ArgumentParser) -> None:
                       help="main .bin holds fp16 convolution weights (default; an fp32 .bin is written too)")
     prec.add_argument("--fp32", dest="fp16", action="store_false", help="main .bin holds fp32 weights")
     p.add_argument("--pnnx", action="store_true", help="also convert with pnnx into OUT/pnnx/ (for bench)")
-    p.add_argument("--two-pass", action="store_true",
+    p.add_argument("--two-pass", nargs="?", const="tree", choices=["tree", "frame"], default=None,
                    help="mark the model for two-pass detection on the device (a 640x480 whole view for the tree, "
-                        "1280-scale windows over its canopy for the rest: device/detect/two_pass.py); for a "
-                        "model trained on 640 px views and 1280-scale windows (python -m applepheno.train.mix)")
+                        "1280-scale windows for the rest, over its canopy (tree, the default) or the whole frame: "
+                        "device/detect/two_pass.py); for a model trained on 640 px views and 1280-scale windows "
+                        "(python -m applepheno.train.mix)")
     p.set_defaults(func=run_ncnn)
 
     p = sub.add_parser("verify", help="ncnn vs onnxruntime parity of an exported model; exit 1 on failure")
@@ -71,9 +72,10 @@ def run_ncnn(args: argparse.Namespace) -> int:
     hw = _imgsz(args.imgsz, args.weights)
     sidecar = export_ncnn(args.weights, args.out, hw, fp16=args.fp16, with_pnnx=args.pnnx)
     if args.two_pass:
-        from applepheno.device.detect.two_pass import mark_sidecar
+        from applepheno.device.detect.two_pass import TwoPassSettings, mark_sidecar
 
-        mark_sidecar(sidecar)
+        frame = args.two_pass == "frame"  # the whole frame in one fine window, as one 1280 pass sees it
+        mark_sidecar(sidecar, TwoPassSettings(region=args.two_pass, window_px=1280 if frame else 640))
     stem = sidecar.stem
     names = [f"{stem}.onnx", f"{stem}.param", f"{stem}.bin", f"{stem}.{'fp32' if args.fp16 else 'fp16'}.bin",
              sidecar.name] + ([f"pnnx/{stem}.param", f"pnnx/{stem}.bin"] if args.pnnx else [])
