@@ -1,0 +1,59 @@
+data: /work/main/data/mix-random/data.yaml
+epochs: 2
+imgsz: 640
+rect: false
+batch: 8
+variant: s
+model_yaml: /work/main/train/yolov5s.yaml
+hyp: /work/main/train/hyp.paper.yaml
+hyp_set:
+  nbs: '16'
+  lr0: '0.002'
+  lrf: '0.1'
+  warmup_epochs: '0'
+  fliplr: '0.5'
+  hsv_h: '0.015'
+  hsv_s: '0.7'
+  hsv_v: '0.4'
+  unique_cells: 'true'
+  unique_cells_classes: '2'
+cos_lr: false
+device: ''
+workers: 0
+threads: 2
+cache: true
+project: /work/main/runs/train
+name: mix_random
+exist_ok: true
+seed: 3
+val_batch: 8
+weights: /work/main/runs/train/mix_bbch81/weights/best.pt
+anchor_scale: 1.3333
+amp: auto
+hyp_resolved:
+  lr0: 0.002
+  lrf: 0.1
+  momentum: 0.937
+  weight_decay: 0.0005
+  batch: 4
+  nbs: 16
+  warmup_epochs: 0.0
+  warmup_momentum: 0.8
+  warmup_bias_lr: 0.1
+  box: 0.05
+  cls: 0.5
+  cls_pw: 1.0
+  obj: 1.0
+  obj_pw: 1.0
+  anchor_t: 4.0
+  unique_cells: true
+  unique_cells_classes: '2'
+  label_smoothing: 0.0
+  ema_decay: 0.9999
+  grad_clip: 10.0
+  hsv_h: 0.015
+  hsv_s: 0.7
+  hsv_v: 0.4
+  fliplr: 0.5
+  flipud: 0.0
+  mosaic: 0.0
