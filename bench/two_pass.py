@@ -51,6 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--view", type=int, nargs=2, default=None, metavar=("LONG", "SHORT"),
                     help="whole-view input (default: the sidecar's two_pass settings, else 640 480)")
+    ap.add_argument("--region", choices=["tree", "frame"], default=None,
+                    help="windows over the tree's box or the whole frame (default: the sidecar's, else tree)")
     ap.add_argument("--out", type=Path, help="also write the report (markdown) here")
     a = ap.parse_args(argv)
 
@@ -59,6 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     settings = TwoPassSettings.from_sidecar(spec.two_pass) or TwoPassSettings()
     if a.view:
         settings = replace(settings, view_hw=tuple(a.view))
+    if a.region:
+        settings = replace(settings, region=a.region, window_px=1280 if a.region == "frame" else 640)
     macs = onnx_macs(spec.file("onnx"))
     h, w = macs["input_shape"][2:]
     gflops_per_px = macs["gflops"] / (h * w)
