@@ -11,8 +11,10 @@ and trunk sections are small and want the 1280 px scale, but only inside the tar
    scale), more than the largest fruit, so no fruit is only ever seen cut, and their boxes go through one
    class-wise NMS.
 
-The cost follows the canopy, not the frame (`cost_gflops` says how much for a given photo). The settings travel
-in the model's sidecar under `two_pass:` and are read by `TwoPassSettings.from_sidecar`.
+`last_inputs` lists the network inputs of the last call, from which bench/two_pass.py counts its cost. The
+settings travel in the model's sidecar under `two_pass:` and are read by `TwoPassSettings.from_sidecar`. Measured
+in docs/experiments.md ("Two passes"): on default-look trees the crown fills most of the frame, so the canopy
+windows save little and lose fruit at the crown's edge; `region: frame` keeps one pass's fine detections.
 """
 
 from __future__ import annotations
@@ -172,10 +174,6 @@ class TwoPassDetector:
         fine_dets = [Detection(int(cls[i]), names[int(cls[i])], float(score[i]), tuple(float(v) for v in xyxy[i]))
                      for i in keep]
         return view + fine_dets
-
-    def cost_gflops(self, gflops_per_px: float) -> float:
-        """The last call's cost, given the network's GFLOPs per input pixel (e.g. 47.3 / (1280 * 960))."""
-        return gflops_per_px * sum(hh * ww for hh, ww in self.last_inputs)
 
 
 def mark_sidecar(sidecar: str | Path, settings: TwoPassSettings | None = None) -> Path:
