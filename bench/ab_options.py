@@ -34,13 +34,14 @@ REPO = Path(__file__).resolve().parents[1]
 class CachedDetector:
     """The same detections for the same image, whatever the variant asks."""
 
-    def __init__(self, detector):
-        self.detector, self.cache = detector, {}
+    def __init__(self, detector, drop: tuple[str, ...] = ()):
+        self.detector, self.cache, self.drop = detector, {}, drop
 
     def __call__(self, image: np.ndarray):
         key = hashlib.blake2b(image.tobytes(), digest_size=16).hexdigest()
         if key not in self.cache:
-            self.cache = {key: self.detector(image)}  # one pair at a time: keep only the latest
+            dets = [d for d in self.detector(image) if d.name not in self.drop]
+            self.cache = {key: dets}  # one pair at a time: keep only the latest
         return self.cache[key]
 
 
@@ -80,9 +81,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--variant", action="append", required=True, metavar="NAME:KEY=V[;KEY=V]")
     p.add_argument("--model", type=Path, default=REPO / "models" / "yolov5s-apple.yaml")
     p.add_argument("--backend", default="onnxruntime")
+    p.add_argument("--drop", action="append", default=[], metavar="CLASS",
+                   help="remove this class's detections before measuring (a detector that misses them)")
     args = p.parse_args(argv)
     variants = [parse_variant(v) for v in args.variant]
-    det = CachedDetector(load_detector(args.model, backend=args.backend))
+    det = CachedDetector(load_detector(args.model, backend=args.backend), tuple(args.drop))
     rows = {n: [] for n, _ in variants}
     fruits = {n: [] for n, _ in variants}
     pairs = find_pairs(args.pairs)

@@ -48,6 +48,7 @@ class BatchSettings:
     depth_check: bool = True
     graft_width: str = "narrower"
     ground_posture: bool = True
+    centre_stem: bool = True
     calib: str | None = None
     self_calibrate: bool = False
     use_capture: bool = True
@@ -154,7 +155,7 @@ def worker_tools(settings: BatchSettings):
     opts = PipelineOptions(mode=settings.mode, use_capture=settings.use_capture, calibration=calibration,
                            self_calibrate=settings.self_calibrate,
                            target_agree_range=AGREE_RANGE if settings.depth_check else None,
-                           ground_posture=settings.ground_posture,
+                           ground_posture=settings.ground_posture, centre_stem=settings.centre_stem,
                            measure=MeasureOptions(trunk_method=settings.trunk_method, tree_depth=settings.tree_depth,
                                                   graft_width=settings.graft_width, tree_top=settings.tree_top,
                                                   tree_base=settings.tree_base))

@@ -15,6 +15,7 @@ import numpy as np
 
 from applepheno.device.capture.pair import RecordedPair, load_images, read_pair
 from applepheno.device.geometry import Intrinsics
+from applepheno.device.measure.centre_stem import recentre_target
 from applepheno.device.measure.ground_contact import STEM_BAND, GroundPosture, find_ground_contact, posture_from_ground
 from applepheno.device.measure.phenotypes import (
     MeasureOptions,
@@ -58,6 +59,9 @@ class PipelineOptions:
     # without capture.json's gravity, height is taken along the 'down' of the ground plane the pair sees
     # (measure/ground_contact.py); False measures in the plane facing the camera, as the paper does
     ground_posture: bool = True
+    # the target is the tree whose stem stands nearest the middle of the view (measure/centre_stem.py):
+    # a whole-tree box that misses that stem is moved onto it; False keeps the detector's box
+    centre_stem: bool = True
 
 
 @dataclass
@@ -80,6 +84,7 @@ class TreeResult:
     rectification: str
     flags: list[str]
     target: TargetDepth | None = None
+    centre_stem: dict | None = None  # what recentre_target did, None when the box already held the stem
 
     def as_dict(self) -> dict:
         return {
@@ -93,6 +98,7 @@ class TreeResult:
             "warnings": list(self.pair.warnings),
             "flags": self.flags,
             "target": None if self.target is None else self.target.as_dict(),
+            "centre_stem": self.centre_stem,
             "phenotypes": self.phenotypes.as_dict(),
             "detections": [
                 {
@@ -375,6 +381,9 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
                     None if d.match is None else d.match.score, None if d.match is None else d.match.reason)
         for i, d in enumerate(detected)
     ]
+    recentred = None
+    if opts.centre_stem:
+        objects, recentred = recentre_target(objects, pair.main.intrinsics)
     target, dense = None, None
     if opts.target_agree_range is not None or opts.measure.tree_base == "stereo":
         tree, dense = dense_around_target(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px)
@@ -445,4 +454,7 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     if target is not None and target.dropped:
         flags.append(f"{len(target.dropped)} part(s) dropped: not at the target tree's depth "
                      f"({', '.join(sorted({d['class'] for d in target.dropped}))})")
-    return TreeResult(str(pair_path), pair, phen, detected, timings, virtual, rect, flags, target)
+    if recentred is not None:
+        flags.append(f"whole-tree box moved onto the stem nearest the centre (x {recentred['centre_stem']['x_px']:.0f} "
+                     "px): the detected box missed it")
+    return TreeResult(str(pair_path), pair, phen, detected, timings, virtual, rect, flags, target, recentred)

@@ -28,7 +28,8 @@ def _knobs(args: argparse.Namespace) -> Knobs:
     from applepheno.sim.scene import style_knobs
 
     # The style's own camera distance range, unless --distance says otherwise.
-    k = style_knobs(get_style(getattr(args, "style", "default")))
+    name = getattr(args, "style", "default")
+    k = style_knobs(get_style("default" if name == "random" else name))
     if args.misalign_deg is not None:
         if args.misalign_deg < 0:
             raise UserError(f"--misalign-deg: must be >= 0, got {args.misalign_deg}")
@@ -158,7 +159,8 @@ def register(parser: argparse.ArgumentParser) -> None:
                    help="hold the phone in landscape, its top to the left or right (default: portrait)")
     p.add_argument("--fit-landscape", action="store_true",
                    help="stand where a landscape photo would (the portrait twin of a --landscape pair)")
-    p.add_argument("--style", choices=list(STYLES), default="default", help=STYLE_HELP)
+    p.add_argument("--style", choices=[*STYLES, "random"], default="default",
+                   help=STYLE_HELP[:-1] + "), or random (a look per tree drawn from its seed: tuning pairs)")
     p.add_argument("--workers", type=int, default=1)
     p.set_defaults(func=cmd_pairs)
 

@@ -22,6 +22,7 @@ from applepheno.device.capture.orientation import photo_turn
 from applepheno.device.capture.profiles import CameraSpec, PhoneProfile
 from applepheno.sim import sensor
 from applepheno.sim.cameras import ViewCamera, make_cameras, misalignment, scaled_spec
+from applepheno.sim.randomise import RANDOM, draw_style, style_rng
 from applepheno.sim.render import render
 from applepheno.sim.scene import Knobs, Scene, make_scene, style_knobs
 from applepheno.sim.shading import Frame
@@ -250,7 +251,15 @@ def tree_seed(seed: int, index: int) -> list[int]:
 
 def make_pair(profile: PhoneProfile, seed: int, index: int, out_root: Path, scale: float, knobs: Knobs,
               capture_json: bool, sensor_orientation: bool, style: str | Style = DEFAULT) -> Path:
-    """Render and write tree folder `index`. `knobs` are used as given: style_knobs() gives a style's."""
+    """Render and write tree folder `index`. `knobs` are used as given: style_knobs() gives a style's.
+
+    `style="random"` draws each tree's look from its own seed (sim/randomise.py), with that look's camera
+    distance, tilt, blur, noise and JPEG quality over `knobs`: tuning pairs in a look the shipped detector
+    was never trained on, without touching the held-out look.
+    """
+    if isinstance(style, str) and style == RANDOM:
+        style = draw_style(style_rng(tree_seed(seed, index)))
+        knobs = style_knobs(style, knobs)
     scene = pair_scene(profile, tree_seed(seed, index), knobs, style=style)
     pair = render_pair(profile, scene, scale)
     out = out_root / f"tree_{index:04d}"

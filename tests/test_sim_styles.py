@@ -158,3 +158,18 @@ def test_dataset_records_the_style_and_refuses_reserved_seeds(tmp_path: Path) ->
     assert a != b
     with pytest.raises(UserError, match=f"{HELDOUT_SEEDS.start}-{HELDOUT_SEEDS.stop - 1} are reserved"):
         write_dataset(tmp_path / "no", 1, seed=9701, imgsz=160, progress=False)
+
+
+def test_random_pairs_draw_a_look_per_tree(tmp_path: Path) -> None:
+    """`sim pairs --style random`: tuning pairs, each tree its own look drawn from its own seed."""
+    from applepheno.sim.randomise import draw_style, style_rng
+
+    args = ["sim", "pairs", "--trees", "2", "--seed", "3", "--scale", "0.03", "--phone", "huawei-p30",
+            "--style", "random"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    truths = [json.loads((tmp_path / f"a/tree_000{i}/truth.json").read_text()) for i in (1, 2)]
+    assert all(t["style"] == "random" for t in truths)
+    # each tree's camera distance is its own look's, drawn from [seed, index]
+    for i, t in enumerate(truths, start=1):
+        assert t["knobs"]["distance_range_mm"] == list(draw_style(style_rng([3, i])).distance_range_mm)
+    assert truths[0]["knobs"]["distance_range_mm"] != truths[1]["knobs"]["distance_range_mm"]

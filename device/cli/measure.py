@@ -48,6 +48,10 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-depth-check", action="store_true",
                         help="keep parts of the target box that are not at the target tree's depth (by default they "
                              "are dropped, see the per-tree JSON's 'target')")
+    parser.add_argument("--no-centre-stem", action="store_true",
+                        help="keep the detector's whole-tree box even when it misses the stem nearest the centre of "
+                             "the view (by default the box is moved onto that stem; the per-tree JSON's "
+                             "'centre_stem' says when)")
     parser.add_argument("--graft-width", choices=["narrower", "box", "edges"], default="narrower",
                         help="ground diameter from the graft box's width, the silhouette edges, or the narrower "
                              "of the two (default: both err wide with a detector)")
@@ -105,6 +109,7 @@ def _settings(args: argparse.Namespace):
         conf=args.conf, nms=args.nms, trunk_stack=args.trunk_stack, mode=args.mode, trunk_method=args.trunk_method,
         tree_depth=args.tree_depth, tree_top=args.tree_top, tree_base=args.tree_base,
         depth_check=not args.no_depth_check, graft_width=args.graft_width, ground_posture=not args.no_ground_posture,
+        centre_stem=not args.no_centre_stem,
         calib=str(args.calib) if args.calib else None, self_calibrate=args.self_calibrate,
         use_capture=not args.no_capture, phone=args.phone, baseline_mm=args.baseline_mm,
         overlay=args.overlay is not None)

@@ -1,0 +1,108 @@
+"""The target tree is the one whose stem stands nearest the middle of the view, in the near row.
+
+The photo is taken of one tree, centred (paper section 2.1). The detector's whole-tree box is what
+phenotypes.select_target has used to say which tree that is, and on a look it was not trained on that box
+is often weak (scores of 0.01-0.05) and drawn around a neighbour: on the held-out look it missed the
+target's stem on 12 of 30 trees, and the neighbour's stem, at the same depth, was measured in its place.
+
+The stems are steadier: trunk and graft boxes stack up each stem of the row. Grouped by column, with their
+matched depths, they say where the near row's stems stand; the one nearest the image centre is the
+target's. When the whole-tree box does not hold that stem, the box is moved sideways onto it (its size
+kept: neighbours in a row are alike) and boxes of other trees are set aside, so that everything after
+(the dense map, the depth check, the tree's top and base) works on the centred tree.
+
+Both constants were chosen on tuning pairs only (the default look, seeds 9001, and the random look,
+seed 9201), never on the held-out look: docs/experiments.md, "The target by its stem".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from applepheno.device.geometry import Intrinsics
+from applepheno.device.measure.phenotypes import ObjectDepth, select_target
+
+CENTRE_SPAN = 0.25  # the target's stem stands within this share of the image width from its centre
+NEAR_ROW = 1.5  # a stem at most this many times the nearest stem's depth is in the near row (tuning: 1.45 max)
+MIN_MATCHED = 2  # matched parts it takes to give a stem a depth: one match alone is too often a mismatch
+STEM_CLASSES = ("trunk", "graft")
+
+
+@dataclass(frozen=True)
+class Stem:
+    """One column of trunk and graft boxes: a stem of the row."""
+
+    x_px: float  # median centre column, main-photo px
+    parts: tuple[int, ...]  # object indices
+    depth_mm: float | None  # median matched depth of its parts, None with fewer than MIN_MATCHED
+
+    def as_dict(self) -> dict:
+        return {"x_px": round(self.x_px, 1), "parts": list(self.parts),
+                "depth_mm": None if self.depth_mm is None else round(self.depth_mm, 1)}
+
+
+def find_stems(objects: list[ObjectDepth]) -> list[Stem]:
+    """Trunk and graft boxes grouped into columns: a box joins the column whose last centre is within
+    1.5 box widths of its own (a stem's boxes stack on one axis; the next tree is a spacing away)."""
+    parts = sorted((o for o in objects if o.cls_name in STEM_CLASSES), key=lambda o: o.center[0])
+    groups: list[list[ObjectDepth]] = []
+    for o in parts:
+        if groups and o.center[0] - groups[-1][-1].center[0] <= 1.5 * max(o.width, groups[-1][-1].width):
+            groups[-1].append(o)
+        else:
+            groups.append([o])
+    stems = []
+    for g in groups:
+        depths = [o.depth_mm for o in g if o.depth_mm is not None]
+        stems.append(Stem(float(np.median([o.center[0] for o in g])), tuple(o.index for o in g),
+                          float(np.median(depths)) if len(depths) >= MIN_MATCHED else None))
+    return stems
+
+
+def centre_stem(stems: list[Stem], cam: Intrinsics, span: float = CENTRE_SPAN,
+                near_row: float = NEAR_ROW) -> Stem | None:
+    """The near-row stem nearest the image centre, if one stands within `span` of the width from it.
+
+    A stem without a depth of its own is given the benefit of the doubt: only a depth can put it behind.
+    """
+    with_depth = [s for s in stems if s.depth_mm is not None]
+    if with_depth:
+        nearest = min(s.depth_mm for s in with_depth)
+        stems = [s for s in stems if s.depth_mm is None or s.depth_mm <= near_row * nearest]
+    if not stems:
+        return None
+    best = min(stems, key=lambda s: abs(s.x_px - cam.cx_px))
+    return best if abs(best.x_px - cam.cx_px) <= span * cam.width_px else None
+
+
+def recentre_target(objects: list[ObjectDepth], cam: Intrinsics, span: float = CENTRE_SPAN,
+                    near_row: float = NEAR_ROW) -> tuple[list[ObjectDepth], dict | None]:
+    """The objects with the target's whole-tree box on the centre stem; and what was done (None: nothing).
+
+    `cam` are the full-resolution main-photo intrinsics.
+    """
+    trees = [o for o in objects if o.cls_name == "whole_tree"]
+    stem = centre_stem(find_stems(objects), cam, span, near_row)
+    if not trees or stem is None:
+        return objects, None
+    tree = next(o for o in select_target(objects, cam) if o.cls_name == "whole_tree")
+    if tree.box[0] <= stem.x_px <= tree.box[2]:
+        return objects, None
+    holding = [o for o in trees if o.box[0] <= stem.x_px <= o.box[2]]
+    detail = {"centre_stem": stem.as_dict(), "detected_box_px": [round(v, 1) for v in tree.box]}
+    if holding:
+        chosen = max(holding, key=lambda o: o.score)
+        detail["how"] = f"whole_tree#{chosen.index}, the box that holds the centre stem"
+    else:
+        x1, y1, x2, y2 = tree.box
+        half = (x2 - x1) / 2
+        cx = float(np.clip(stem.x_px, half, cam.width_px - half)) if 2 * half < cam.width_px else cam.cx_px
+        chosen = replace(tree, box=(max(0.0, cx - half), y1, min(float(cam.width_px), cx + half), y2))
+        detail["how"] = "the detected box moved sideways onto the centre stem"
+    detail["box_px"] = [round(v, 1) for v in chosen.box]
+    detail["set_aside"] = [o.index for o in trees if o.index != chosen.index]
+    kept = [chosen if o.index == chosen.index else o for o in objects
+            if o.cls_name != "whole_tree" or o.index == chosen.index]
+    return kept, detail
