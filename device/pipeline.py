@@ -30,6 +30,7 @@ from applepheno.device.measure.phenotypes import (
 )
 from applepheno.device.measure.plausibility import is_implausible
 from applepheno.device.measure.refine import stem_width
+from applepheno.device.measure.stem_from_depth import add_stem_from_depth
 from applepheno.device.measure.target import AGREE_RANGE, TargetDepth, parts_at_target_depth
 from applepheno.device.measure.tree_top import find_tree_top
 from applepheno.device.stereo.dense import DenseDisparity, dense_disparity
@@ -62,6 +63,9 @@ class PipelineOptions:
     # the target is the tree whose stem stands nearest the middle of the view (measure/centre_stem.py):
     # a whole-tree box that misses that stem is moved onto it; False keeps the detector's box
     centre_stem: bool = True
+    # with no trunk or graft box of the target left, find its stem in the dense map for the tree's depth and
+    # base (measure/stem_from_depth.py); its width is not read
+    stem_from_depth: bool = True
 
 
 @dataclass
@@ -85,6 +89,7 @@ class TreeResult:
     flags: list[str]
     target: TargetDepth | None = None
     centre_stem: dict | None = None  # what recentre_target did, None when the box already held the stem
+    stem_from_depth: dict | None = None  # the stem found in the dense map, None when the detector's stood
 
     def as_dict(self) -> dict:
         return {
@@ -99,6 +104,7 @@ class TreeResult:
             "flags": self.flags,
             "target": None if self.target is None else self.target.as_dict(),
             "centre_stem": self.centre_stem,
+            "stem_from_depth": self.stem_from_depth,
             "phenotypes": self.phenotypes.as_dict(),
             "detections": [
                 {
@@ -389,6 +395,11 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
         tree, dense = dense_around_target(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px)
         if opts.target_agree_range is not None:
             objects, target = parts_at_target_depth(objects, tree, dense, cam.main_scale, opts.target_agree_range)
+    stem_found = None
+    if opts.stem_from_depth:
+        objects, stem_found = add_stem_from_depth(
+            objects, dense, cam.main_scale, cam.focal_px, cam.to_main_px, pair.main.intrinsics,
+            None if target is None or target.unconfirmed else target.depth_mm)
     t_dense = time.perf_counter()
     timings["dense"] = (t_dense - t4) * 1000
     down = pair.gravity_main if opts.use_capture else None
@@ -457,4 +468,8 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     if recentred is not None:
         flags.append(f"whole-tree box moved onto the stem nearest the centre (x {recentred['centre_stem']['x_px']:.0f} "
                      "px): the detected box missed it")
-    return TreeResult(str(pair_path), pair, phen, detected, timings, virtual, rect, flags, target, recentred)
+    if stem_found is not None and stem_found["found"]:
+        flags.append("tree depth and base from the stem the pair's dense map found: no trunk or graft box of the "
+                     "target (its width is not read)")
+    return TreeResult(str(pair_path), pair, phen, detected, timings, virtual, rect, flags, target, recentred,
+                      stem_found)

@@ -33,6 +33,7 @@ GRAFT_TO_TRUNK_RATIO = 2.18
 
 MEASURED = "measured"
 MISSING = "missing"
+STEM_FROM_DEPTH = "stem-from-depth"  # match_reason of a trunk box the pair found (measure/stem_from_depth.py)
 
 
 @dataclass(frozen=True)
@@ -217,7 +218,7 @@ def stem_depth(objects: list[ObjectDepth]) -> tuple[float | None, str | None]:
     if not stem:
         return None, None
     return float(np.median([o.depth_mm for o in stem])), "stem median (" + ",".join(
-        f"{o.cls_name}#{o.index}" for o in stem) + ")"
+        f"{STEM_FROM_DEPTH if o.match_reason == STEM_FROM_DEPTH else o.cls_name}#{o.index}" for o in stem) + ")"
 
 
 def stem_probes(objects: list[ObjectDepth], cam: Intrinsics,
@@ -268,6 +269,12 @@ def measure_trunk(trunks: list[ObjectDepth], objects: list[ObjectDepth], cam: In
     incl, _ = _lean(trunks)
     detail = {"method": opts.trunk_method}
     cx, cy = lowest.center
+    if lowest.match_reason == STEM_FROM_DEPTH:
+        # The stem the dense map found gives the tree's depth and base, not a width: the map's band is 0.85-2.7 x
+        # the stem, and silhouette edges sought without a detector's box erred by 26-52 % on the tuning trees
+        # (docs/experiments.md, "The stem without the detector").
+        return Value(None, MISSING, detail={"reason": "no trunk or graft box; the stem the dense map found gives "
+                                                      "the tree's depth, not its width"}), incl
     if opts.trunk_method == "paper-cos":
         d_px = trunk_diameter_paper(lowest.width, incl)
     elif opts.edges and edges is not None and edges.trunk_width_px is not None:
@@ -326,7 +333,9 @@ def tree_depth(objects: list[ObjectDepth], opts: MeasureOptions) -> tuple[float 
             return t.depth_mm, f"own-match:whole_tree#{t.index}"
     depth, src = stem_depth(objects)
     if depth is not None:
-        return depth, src
+        stand_in = [o for o in objects if o.match_reason == STEM_FROM_DEPTH]
+        # the dense map's depth of a stem the detector missed: good to a few percent, not the matches' 1-2 %
+        return depth, (f"fallback:{STEM_FROM_DEPTH}#{stand_in[0].index}" if stand_in else src)
     others = [o for o in objects if o.depth_mm is not None and o.cls_name != "whole_tree"]
     if others:
         return float(np.median([o.depth_mm for o in others])), "fallback:median-of-fruit"

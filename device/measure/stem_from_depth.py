@@ -1,0 +1,159 @@
+"""The stem without the detector: the near, upright band below the canopy in the pair's dense disparity.
+
+When no trunk or graft box of the target survives (missed, or dropped as another tree's), the pair still
+shows the stem: below the crown, in front of the ground, at the tree's depth. In the dense map's lower part
+of the tree's box a cell is "standing" when its disparity is that of the near row (0.95-1.6 x the canopy's
+depth: the stem stands behind the crown's front, at 1.10-1.29 x it on the tuning trees of target.py) and
+clearly above the ground plane's disparity at that cell (the ground seen above the stem's foot lies behind
+it). The stem is the column band whose standing cells run furthest upwards, nearest the box's middle.
+
+Its width is then read as the trunk's is, from the full-resolution silhouette edges (pipeline.read_stem_edges),
+on a stand-in trunk box READ_FROM_MM to READ_TO_MM above the stem's ground contact: above the graft unions of
+the tuning trees (110-360 mm high, read 100 mm above) and, on most of them, below the first scaffold (467 mm
+and up). The union itself is unknown, so the value is flagged `fallback:stem-from-depth`, never `measured`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from applepheno.device.measure.ground_contact import LOWER_FROM, find_ground_contact, fit_ground_plane
+from applepheno.device.measure.phenotypes import STEM_FROM_DEPTH, ObjectDepth, select_target
+from applepheno.device.measure.target import canopy_depth_mm
+from applepheno.device.stereo.dense import DenseDisparity
+
+DEPTH_WINDOW = (0.95, 1.6)  # a standing cell's depth / the canopy's depth
+ABOVE_GROUND_PX = 1.0  # a standing cell's disparity exceeds the ground plane's there by this much
+MIN_RUN = 0.08  # the stem's standing cells run upwards at least this share of the box's height
+WIDTH_MM = (8.0, 250.0)  # a band narrower or wider than this is no stem (a wire or post; a bush, the hedge)
+READ_FROM_MM, READ_TO_MM = 300.0, 450.0
+
+
+@dataclass(frozen=True)
+class StemInMap:
+    """A stem found in the dense map; virtual-image px."""
+
+    x_px: float
+    width_px: float
+    disparity_px: float
+    depth_mm: float
+    base_y_px: float | None  # where it meets the ground plane, None when that could not be read
+    run_cells: int
+
+    def as_dict(self) -> dict:
+        return {"x_px": round(self.x_px, 1), "width_px": round(self.width_px, 1),
+                "depth_mm": round(self.depth_mm, 1), "run_cells": self.run_cells,
+                "base_y_px": None if self.base_y_px is None else round(self.base_y_px, 1)}
+
+
+def _longest_runs(mask: np.ndarray) -> np.ndarray:
+    """Per column, the longest run of True cells down the rows."""
+    best = np.zeros(mask.shape[1], int)
+    run = np.zeros(mask.shape[1], int)
+    for row in mask:
+        run = np.where(row, run + 1, 0)
+        best = np.maximum(best, run)
+    return best
+
+
+def _row_width_px(band: np.ndarray, step: int) -> float:
+    """The band's median width across the rows it fills: a leaning stem and stray cells beside it widen the
+    band's column span, not its rows."""
+    counts = band.sum(axis=1)
+    counts = counts[counts > 0]
+    return float(np.median(counts)) * step if counts.size else 0.0
+
+
+def find_stem_in_map(dense: DenseDisparity, tree_box_px: tuple[float, float, float, float],
+                     canopy_depth_mm: float, centre_x_px: float | None = None) -> tuple[StemInMap | None, str | None]:
+    """The target's stem in the dense map below its canopy, or (None, why): of the upright bands in the box,
+    the one nearest `centre_x_px` (the view's centre column: the phone is pointed at the target; default the
+    box's middle). All in virtual px."""
+    x1, y1, x2, y2 = tree_box_px
+    cx = (x1 + x2) / 2 if centre_x_px is None else centre_x_px
+    plane, _, n = fit_ground_plane(dense, tree_box_px, cx)
+    if plane is None:
+        return None, f"too little ground in the dense map to tell the stem from it ({n} cells)"
+    a, b, c = plane
+    rows, cols = dense.cells((x1, y1 + LOWER_FROM * (y2 - y1), x2, y2))
+    d = dense.disparity_px[rows, cols]
+    if d.size == 0:
+        return None, "the box's lower part lies outside the dense map"
+    ys = dense.origin_px[1] + dense.step * np.arange(rows.start, rows.stop)[:, None]
+    xs = dense.origin_px[0] + dense.step * np.arange(cols.start, cols.stop)[None, :]
+    near = dense.disparity_from_depth(canopy_depth_mm * DEPTH_WINDOW[0])
+    far = dense.disparity_from_depth(canopy_depth_mm * DEPTH_WINDOW[1])
+    with np.errstate(invalid="ignore"):
+        standing = (d >= far) & (d <= near) & (d >= a * xs + b * ys + c + ABOVE_GROUND_PX)
+    runs = _longest_runs(standing)
+    ok = runs >= max(3, MIN_RUN * (y2 - y1) / dense.step)
+    if not ok.any():
+        return None, "no upright band at the tree's depth below its canopy"
+    # bands of neighbouring qualifying columns (a one-column gap joins them)
+    idx = np.flatnonzero(ok)
+    bands, start = [], idx[0]
+    for prev, cur in zip(idx[:-1], idx[1:]):
+        if cur - prev > 2:
+            bands.append((start, prev))
+            start = cur
+    bands.append((start, idx[-1]))
+    found, why = [], "every upright band is too narrow or too wide for a stem"
+    for lo, hi in bands:
+        sel = standing[:, lo:hi + 1]
+        disp = float(np.median(d[:, lo:hi + 1][sel]))
+        depth = float(dense.depth_mm(disp))
+        width_px = (hi - lo + 1) * dense.step
+        if not WIDTH_MM[0] <= width_px * depth / dense.focal_px <= WIDTH_MM[1]:
+            continue
+        # the stem's core: the columns whose standing run is nearly the band's longest (the band's edges
+        # take in weeds, shoots and the map's blur on one side or the other)
+        r = runs[lo:hi + 1]
+        core = np.flatnonzero(r >= 0.8 * r.max()) + lo
+        x = float(np.mean(xs[0, core]))
+        found.append(StemInMap(x, _row_width_px(sel, dense.step), disp, depth, None, int(runs[lo:hi + 1].max())))
+    if not found:
+        return None, why
+    stem = min(found, key=lambda s: abs(s.x_px - cx))
+    gc = find_ground_contact(dense, tree_box_px, stem.x_px, stem.disparity_px)
+    return StemInMap(stem.x_px, stem.width_px, stem.disparity_px, stem.depth_mm, gc.y_px, stem.run_cells), None
+
+
+def stand_in_trunk_box(stem: StemInMap, tree_box_px: tuple[float, float, float, float], focal_px: float
+                       ) -> tuple[float, float, float, float]:
+    """A trunk box (virtual px) on the found stem, READ_FROM_MM to READ_TO_MM above its ground contact
+    (the box's bottom where the contact was not read)."""
+    base = stem.base_y_px if stem.base_y_px is not None else tree_box_px[3]
+    px_per_mm = focal_px / stem.depth_mm
+    half = stem.width_px / 2
+    return (stem.x_px - half, base - READ_TO_MM * px_per_mm, stem.x_px + half, base - READ_FROM_MM * px_per_mm)
+
+
+def add_stem_from_depth(objects: list[ObjectDepth], dense: DenseDisparity | None, main_scale: float,
+                        focal_px: float, to_main_px, main_cam, canopy_mm: float | None = None
+                        ) -> tuple[list[ObjectDepth], dict | None]:
+    """The objects plus a stand-in trunk box on the stem the pair found, when the target has no trunk or graft
+    box left; and what was done (None: the detector's stem stands). `to_main_px` maps virtual to main px.
+
+    The depth is the map's: on 13 tuning trees 0.95-1.07 x the truth, where a template match of the
+    stand-in box (background on both sides of a thin stem) was off by up to 1.6 x."""
+    target = select_target(objects, main_cam)
+    tree = next((o for o in target if o.cls_name == "whole_tree"), None)
+    if dense is None or tree is None or any(o.cls_name in ("trunk", "graft") for o in target):
+        return objects, None
+    box_v = tuple(v * main_scale for v in tree.box)
+    if canopy_mm is None:
+        canopy_mm, _ = canopy_depth_mm(dense, box_v)
+    if canopy_mm is None:
+        return objects, {"found": False, "reason": "no canopy depth in the dense map"}
+    stem, why = find_stem_in_map(dense, box_v, canopy_mm, main_cam.cx_px * main_scale)
+    if stem is None:
+        return objects, {"found": False, "reason": why}
+    bx = stand_in_trunk_box(stem, box_v, focal_px)
+    depth = stem.depth_mm
+    (mx1, my1), (mx2, my2) = to_main_px([[bx[0], bx[1]], [bx[2], bx[3]]])
+    trunk = ObjectDepth(max(o.index for o in objects) + 1, "trunk", (float(mx1), float(my1), float(mx2), float(my2)),
+                        0.0, depth, None, STEM_FROM_DEPTH)
+    return [*objects, trunk], {"found": True, "stem": stem.as_dict(),
+                               "trunk_box_main_px": [round(float(v), 1) for v in trunk.box]}

@@ -1,0 +1,102 @@
+"""The stem without the detector, found in the pair's dense disparity (device/measure/stem_from_depth.py).
+
+Each test names the mutation of the rule that makes it fail.
+"""
+
+import numpy as np
+import pytest
+
+from applepheno.device.geometry import Intrinsics
+from applepheno.device.measure.phenotypes import STEM_FROM_DEPTH, ObjectDepth, measure_tree
+from applepheno.device.measure.stem_from_depth import (
+    READ_FROM_MM,
+    READ_TO_MM,
+    add_stem_from_depth,
+    find_stem_in_map,
+    stand_in_trunk_box,
+)
+from applepheno.device.stereo.dense import DenseDisparity
+
+F, B, STEP = 1500.0, 12.0, 4
+BOX = (200.0, 100.0, 1000.0, 1500.0)  # the whole-tree box, virtual px
+CANOPY_MM, STEM_MM, BASE_Y = 3000.0, 3500.0, 1450.0
+SLOPE = 0.01  # the ground's disparity grows by 0.01 px per row towards the phone
+
+
+def disp(depth_mm: float) -> float:
+    return F * B / depth_mm
+
+
+def orchard_map(stems_x: tuple[float, ...] = (640.0,), stem_px: float = 16.0, seed: int = 0) -> DenseDisparity:
+    """A crown above row 900, the ground plane below it, and stems standing on the ground up to the crown."""
+    rng = np.random.default_rng(seed)
+    ys = np.arange(0, 1700, STEP, dtype=float)[:, None]
+    xs = np.arange(0, 1200, STEP, dtype=float)[None, :]
+    d = disp(STEM_MM) + SLOPE * (ys - BASE_Y) + 0.0 * xs  # the ground, passing the stem's disparity at its foot
+    d = d + rng.normal(0.0, 0.05, d.shape)
+    crown = (ys < 900) & (xs > 250) & (xs < 950)
+    d = np.where(crown, disp(CANOPY_MM) + rng.normal(0.0, 0.15, d.shape), d)
+    for x in stems_x:
+        stem = (np.abs(xs - x) <= stem_px / 2) & (ys >= 880) & (ys <= BASE_Y)
+        d = np.where(stem, disp(STEM_MM) + rng.normal(0.0, 0.05, d.shape), d)
+    return DenseDisparity(d.astype(np.float32), STEP, (0, 0), F, B)
+
+
+def test_the_stem_is_the_upright_band_at_the_trees_depth():
+    stem, why = find_stem_in_map(orchard_map(), BOX, CANOPY_MM)
+    assert why is None
+    assert stem.x_px == pytest.approx(640.0, abs=STEP)
+    assert stem.depth_mm == pytest.approx(STEM_MM, rel=0.02)
+    assert stem.base_y_px == pytest.approx(BASE_Y, abs=3 * STEP)
+
+
+def test_the_ground_in_front_of_the_stem_is_not_a_stem():
+    # Below the foot the ground comes nearer and crosses the near row's depths in every column.
+    # Mutation caught: leaving out the above-the-ground-plane test (the whole width becomes one band).
+    stem, _ = find_stem_in_map(orchard_map(), BOX, CANOPY_MM)
+    assert stem is not None and stem.width_px < 40
+
+
+def test_of_three_stems_in_the_box_the_middle_one_is_the_targets():
+    # Mutation caught: taking the first band (or the longest) instead of the one nearest the box's middle.
+    stem, _ = find_stem_in_map(orchard_map((300.0, 640.0, 900.0)), BOX, CANOPY_MM)
+    assert stem.x_px == pytest.approx(640.0, abs=STEP)
+
+
+def test_a_stem_of_the_row_behind_is_not_taken():
+    # Only a stem at twice the canopy's depth stands there: no stem of the target's row.
+    # Mutation caught: widening the depth window to the row behind.
+    m = orchard_map(())
+    ys = np.arange(0, 1700, STEP, dtype=float)[:, None]
+    xs = np.arange(0, 1200, STEP, dtype=float)[None, :]
+    back = (np.abs(xs - 640) <= 6) & (ys >= 880) & (ys <= 1300)
+    m = DenseDisparity(np.where(back, disp(2 * CANOPY_MM), m.disparity_px).astype(np.float32), STEP, (0, 0), F, B)
+    stem, why = find_stem_in_map(m, BOX, CANOPY_MM)
+    assert stem is None and "no upright band" in why
+
+
+def test_the_stand_in_box_sits_above_the_stems_foot():
+    stem, _ = find_stem_in_map(orchard_map(), BOX, CANOPY_MM)
+    x1, y1, x2, y2 = stand_in_trunk_box(stem, BOX, F)
+    px_per_mm = F / stem.depth_mm
+    assert y2 == pytest.approx(stem.base_y_px - READ_FROM_MM * px_per_mm)
+    assert y1 == pytest.approx(stem.base_y_px - READ_TO_MM * px_per_mm)
+    assert x1 < 640 < x2
+
+
+def test_the_found_stem_gives_the_trees_depth_flagged_and_no_width():
+    cam = Intrinsics(F, 600.0, 850.0, 1200, 1700)
+    tree = ObjectDepth(0, "whole_tree", BOX, 0.2, None)
+    fruit = ObjectDepth(1, "fruit", (600.0, 400.0, 630.0, 430.0), 0.9, CANOPY_MM)
+    objects, detail = add_stem_from_depth([tree, fruit], orchard_map(), 1.0, F, lambda p: p, cam, CANOPY_MM)
+    assert detail["found"] and objects[-1].match_reason == STEM_FROM_DEPTH
+    ph = measure_tree(objects, cam)
+    # The stand-in gives the tree's depth, flagged, and no width.
+    # Mutation caught: the stand-in measured as if the detector had found it (width or a "measured" height).
+    assert ph.trunk_diameter.value_mm is None and "not its width" in ph.trunk_diameter.detail["reason"]
+    assert ph.tree_depth_mm == pytest.approx(STEM_MM, rel=0.02)
+    assert ph.tree_depth_source == f"fallback:{STEM_FROM_DEPTH}#2"
+    # with the detector's own trunk box nothing is added
+    trunk = ObjectDepth(2, "trunk", (630.0, 1100.0, 650.0, 1140.0), 0.7, STEM_MM)
+    same, none = add_stem_from_depth([tree, fruit, trunk], orchard_map(), 1.0, F, lambda p: p, cam, CANOPY_MM)
+    assert none is None and same == [tree, fruit, trunk]
