@@ -30,7 +30,7 @@ from applepheno.device.measure.phenotypes import (
 )
 from applepheno.device.measure.plausibility import is_implausible
 from applepheno.device.measure.refine import stem_width
-from applepheno.device.measure.stem_from_depth import add_stem_from_depth
+from applepheno.device.measure.stem_from_depth import add_stem_from_depth, check_stem_depth, flag_unconfirmed
 from applepheno.device.measure.target import AGREE_RANGE, TargetDepth, parts_at_target_depth
 from applepheno.device.measure.tree_top import find_tree_top
 from applepheno.device.stereo.dense import DenseDisparity, dense_disparity
@@ -66,6 +66,9 @@ class PipelineOptions:
     # with no trunk or graft box of the target left, find its stem in the dense map for the tree's depth and
     # base (measure/stem_from_depth.py); its width is not read
     stem_from_depth: bool = True
+    # the stem's matched depth must agree with the dense map's (and rest on 3 matches), else its tree values are
+    # flagged unconfirmed:stem-depth (measure/stem_from_depth.py)
+    stem_check: bool = True
 
 
 @dataclass
@@ -90,6 +93,7 @@ class TreeResult:
     target: TargetDepth | None = None
     centre_stem: dict | None = None  # what recentre_target did, None when the box already held the stem
     stem_from_depth: dict | None = None  # the stem found in the dense map, None when the detector's stood
+    stem_check: dict | None = None  # the detector's stem depth against the dense map's (check_stem_depth)
 
     def as_dict(self) -> dict:
         return {
@@ -105,6 +109,7 @@ class TreeResult:
             "target": None if self.target is None else self.target.as_dict(),
             "centre_stem": self.centre_stem,
             "stem_from_depth": self.stem_from_depth,
+            "stem_check": self.stem_check,
             "phenotypes": self.phenotypes.as_dict(),
             "detections": [
                 {
@@ -396,6 +401,8 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
         if opts.target_agree_range is not None:
             objects, target = parts_at_target_depth(objects, tree, dense, cam.main_scale, opts.target_agree_range)
     stem_found = None
+    stem_check = check_stem_depth(objects, dense, cam.main_scale, pair.main.intrinsics,
+                                  None if target is None or target.unconfirmed else target.depth_mm)
     if opts.stem_from_depth:
         objects, stem_found = add_stem_from_depth(
             objects, dense, cam.main_scale, cam.focal_px, cam.to_main_px, pair.main.intrinsics,
@@ -415,6 +422,7 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     if down is None and ground is not None and ground.down is not None:
         down, posture_from = ground.down, "ground plane"
     phen = measure_tree(objects, pair.main.intrinsics, opts.measure, down, edges)
+    unconfirmed = flag_unconfirmed(phen, stem_check) if opts.stem_check else None
     if phen.tree_height.value_mm is not None:
         hd = phen.tree_height.detail
         if top_detail is not None:
@@ -468,8 +476,10 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     if recentred is not None:
         flags.append(f"whole-tree box moved onto the stem nearest the centre (x {recentred['centre_stem']['x_px']:.0f} "
                      "px): the detected box missed it")
+    if unconfirmed:
+        flags.append(f"stem depth unconfirmed: {unconfirmed}")
     if stem_found is not None and stem_found["found"]:
         flags.append("tree depth and base from the stem the pair's dense map found: no trunk or graft box of the "
                      "target (its width is not read)")
     return TreeResult(str(pair_path), pair, phen, detected, timings, virtual, rect, flags, target, recentred,
-                      stem_found)
+                      stem_found, stem_check)

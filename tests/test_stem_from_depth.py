@@ -11,9 +11,13 @@ from applepheno.device.measure.phenotypes import STEM_FROM_DEPTH, ObjectDepth, m
 from applepheno.device.measure.stem_from_depth import (
     READ_FROM_MM,
     READ_TO_MM,
+    UNCONFIRMED,
     add_stem_from_depth,
+    check_stem_depth,
     find_stem_in_map,
+    flag_unconfirmed,
     stand_in_trunk_box,
+    stem_depth_unconfirmed,
 )
 from applepheno.device.stereo.dense import DenseDisparity
 
@@ -100,3 +104,39 @@ def test_the_found_stem_gives_the_trees_depth_flagged_and_no_width():
     trunk = ObjectDepth(2, "trunk", (630.0, 1100.0, 650.0, 1140.0), 0.7, STEM_MM)
     same, none = add_stem_from_depth([tree, fruit, trunk], orchard_map(), 1.0, F, lambda p: p, cam, CANOPY_MM)
     assert none is None and same == [tree, fruit, trunk]
+
+
+def stem_boxes(depths: list[float], x: float = 640.0) -> list[ObjectDepth]:
+    return [ObjectDepth(10 + k, "trunk", (x - 8, 1300.0 - 40 * (k + 1), x + 8, 1300.0 - 40 * k), 0.6, d)
+            for k, d in enumerate(depths)]
+
+
+def test_the_detectors_stem_depth_is_checked_against_the_map():
+    cam = Intrinsics(F, 600.0, 850.0, 1200, 1700)
+    tree = ObjectDepth(0, "whole_tree", BOX, 0.2, None)
+    good = check_stem_depth([tree, *stem_boxes([3480, 3520, 3500])], orchard_map(), 1.0, cam, CANOPY_MM)
+    assert good["ratio"] == pytest.approx(1.0, abs=0.03) and good["matched_parts"] == 3
+    assert stem_depth_unconfirmed(good) is None
+    # the matches put the stem 25 % too far (a stem of another row, or mismatches): the map disagrees
+    far = check_stem_depth([tree, *stem_boxes([4380, 4400, 4350])], orchard_map(), 1.0, cam, CANOPY_MM)
+    assert "x the dense map's depth" in stem_depth_unconfirmed(far)
+    # Mutation caught: a stem depth resting on one or two matches taken as confirmed.
+    few = check_stem_depth([tree, *stem_boxes([3500, None, None])], orchard_map(), 1.0, cam, CANOPY_MM)
+    assert "1 matched part" in stem_depth_unconfirmed(few)
+
+
+def test_an_unconfirmed_stem_depth_flags_the_trees_measured_values_only():
+    cam = Intrinsics(F, 600.0, 850.0, 1200, 1700)
+    objects = [ObjectDepth(0, "whole_tree", BOX, 0.2, None), *stem_boxes([4380, 4400, 4350]),
+               ObjectDepth(20, "graft", (624.0, 1290.0, 656.0, 1340.0), 0.5, 4400.0)]
+    ph = measure_tree(objects, cam)
+    assert ph.trunk_diameter.flag == "measured" and ph.ground_diameter.flag == "measured"
+    why = flag_unconfirmed(ph, {"stem_median_mm": 4380.0, "dense_depth_mm": 3500.0, "ratio": 1.25,
+                                "matched_parts": 4})
+    assert why and ph.trunk_diameter.flag == UNCONFIRMED and ph.ground_diameter.flag == UNCONFIRMED
+    assert ph.trunk_diameter.value_mm is not None  # the number stays for reading
+    # Mutation caught: widening the agreement to 0.8-1.25 would confirm this stem.
+    assert flag_unconfirmed(measure_tree(objects, cam), {"stem_median_mm": 3850.0, "dense_depth_mm": 3500.0,
+                                                         "ratio": 1.1, "matched_parts": 4}) is None
+    assert stem_depth_unconfirmed({"ratio": 1.12, "stem_median_mm": 3920.0, "dense_depth_mm": 3500.0,
+                                   "matched_parts": 4}) is not None

@@ -79,6 +79,8 @@ def quality(result: dict) -> str:
             notes.append(f"{name} missing")
         elif is_implausible(flag):
             notes.append(f"{name} implausible")
+        elif flag.startswith("unconfirmed:"):
+            notes.append(f"{name} unconfirmed")
         elif flag != "measured":
             notes.append(f"{name} fallback")
     fruits = ph["fruits"]

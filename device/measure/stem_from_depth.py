@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from applepheno.device.measure.ground_contact import LOWER_FROM, find_ground_contact, fit_ground_plane
-from applepheno.device.measure.phenotypes import STEM_FROM_DEPTH, ObjectDepth, select_target
+from applepheno.device.measure.phenotypes import MEASURED, STEM_FROM_DEPTH, ObjectDepth, select_target
 from applepheno.device.measure.target import canopy_depth_mm
 from applepheno.device.stereo.dense import DenseDisparity
 
@@ -157,3 +157,66 @@ def add_stem_from_depth(objects: list[ObjectDepth], dense: DenseDisparity | None
                         0.0, depth, None, STEM_FROM_DEPTH)
     return [*objects, trunk], {"found": True, "stem": stem.as_dict(),
                                "trunk_box_main_px": [round(float(v), 1) for v in trunk.box]}
+
+
+def check_stem_depth(objects: list[ObjectDepth], dense: DenseDisparity | None, main_scale: float, main_cam,
+                     canopy_mm: float | None = None) -> dict | None:
+    """The detector's stem depth (the median of its trunk and graft matches) against the dense map's depth of
+    the upright band at the lowest stem box's column; None without a detector stem or a map."""
+    target = select_target(objects, main_cam)
+    tree = next((o for o in target if o.cls_name == "whole_tree"), None)
+    parts = [o for o in target if o.cls_name in ("trunk", "graft") and o.match_reason != STEM_FROM_DEPTH]
+    matched = [o for o in parts if o.depth_mm is not None]
+    if dense is None or tree is None or not matched:
+        return None
+    box_v = tuple(v * main_scale for v in tree.box)
+    if canopy_mm is None:
+        canopy_mm, _ = canopy_depth_mm(dense, box_v)
+    if canopy_mm is None:
+        return {"reason": "no canopy depth in the dense map", "matched_parts": len(matched)}
+    median = float(np.median([o.depth_mm for o in matched]))
+    x_v = max(parts, key=lambda o: o.box[3]).center[0] * main_scale
+    stem, why = find_stem_in_map(dense, box_v, canopy_mm, x_v)
+    if stem is None:
+        return {"reason": why, "matched_parts": len(matched)}
+    return {"stem_median_mm": round(median, 1), "dense_depth_mm": round(stem.depth_mm, 1),
+            "ratio": round(median / stem.depth_mm, 4), "matched_parts": len(matched),
+            "x_offset_px": round(stem.x_px - x_v, 1), "band_width_px": round(stem.width_px, 1)}
+
+
+UNCONFIRMED = "unconfirmed:stem-depth"
+MIN_MATCHED_PARTS = 3  # a stem depth from fewer matched parts is not confirmed
+DENSE_AGREES = (0.9, 1.1)  # stem median / the dense map's stem depth that confirms it
+
+
+def stem_depth_unconfirmed(check: dict | None) -> str | None:
+    """Why the detector's stem depth is not confirmed by the pair, or None when it is (or nothing to check).
+
+    Chosen on the tuning pairs (default look seed 9001, random look seed 9201): on the default look the
+    ratio ran 0.94-1.04 and every stem had 8 or more matched parts; on the random look stem depths more than
+    10 % off came from one or two matched parts or disagreed with the map by over 10 % on 4 of 6 trees,
+    while 3 of 24 good trees were flagged with them (docs/experiments.md, "The target by its stem").
+    """
+    if not check:
+        return None
+    n = check.get("matched_parts")
+    if n is not None and n < MIN_MATCHED_PARTS:
+        return f"the stem's depth rests on {n} matched part(s)"
+    ratio = check.get("ratio")
+    if ratio is not None and not DENSE_AGREES[0] <= ratio <= DENSE_AGREES[1]:
+        return (f"the stem's matches put it at {ratio:.2f} x the dense map's depth of the stem "
+                f"({check['stem_median_mm'] / 1000:.2f} against {check['dense_depth_mm'] / 1000:.2f} m)")
+    return None
+
+
+def flag_unconfirmed(phen, check: dict | None) -> str | None:
+    """Flag the tree's `measured` trunk, ground and height `unconfirmed:stem-depth` when the pair does not
+    confirm the stem's depth (the numbers stay); returns why, or None."""
+    why = stem_depth_unconfirmed(check)
+    if why is None:
+        return None
+    for v in (phen.trunk_diameter, phen.ground_diameter, phen.tree_height):
+        if v.value_mm is not None and v.flag == MEASURED:
+            v.flag = UNCONFIRMED
+            v.detail["unconfirmed"] = why
+    return why

@@ -1,0 +1,44 @@
+"""bench/flag_audit.py: the counts of what must never go out `measured`."""
+
+import csv
+import json
+from pathlib import Path
+
+from applepheno.bench.flag_audit import audit, main
+
+FIELDS = ["tree", "tree_depth_mm", "trunk_diameter_mm", "trunk_diameter_flag", "ground_diameter_mm",
+          "ground_diameter_flag", "tree_height_mm", "tree_height_flag"]
+
+
+def write(tmp_path: Path, rows: list[dict]) -> Path:
+    out = tmp_path / "results.csv"
+    with out.open("w", newline="") as f:
+        w = csv.DictWriter(f, FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    for r in rows:
+        (tmp_path / "pairs" / r["tree"]).mkdir(parents=True)
+        truth = {"tree": {"graft_center_mm": [0, 0, 4000.0]}}
+        (tmp_path / "pairs" / r["tree"] / "truth.json").write_text(json.dumps(truth))
+    return out
+
+
+def row(name: str, depth: float, flag: str = "measured", trunk: float = 40.0) -> dict:
+    return {"tree": name, "tree_depth_mm": depth, "trunk_diameter_mm": trunk, "trunk_diameter_flag": flag,
+            "ground_diameter_mm": 80.0, "ground_diameter_flag": "fallback:trunk*2.18", "tree_height_mm": 3000.0,
+            "tree_height_flag": flag}
+
+
+def test_a_tree_too_far_or_an_absurd_value_flagged_measured_is_counted(tmp_path: Path):
+    results = write(tmp_path, [row("t1", 4100.0), row("t2", 4800.0), row("t3", 4900.0, "unconfirmed:stem-depth"),
+                               row("t4", 4000.0, trunk=2.0)])
+    a = audit(results, tmp_path / "pairs")
+    assert a["trees"] == 4 and a["depth_off"] == 2
+    assert [s.split()[0] for s in a["depth_off_measured"]] == ["t2"]  # t3 is flagged, t1 is within 10 %
+    assert a["implausible_measured"] == ["t4 trunk_diameter 2.0"]
+    assert main([str(results), "--truth", str(tmp_path / "pairs")]) == 1
+
+
+def test_clean_results_pass(tmp_path: Path):
+    results = write(tmp_path, [row("t1", 4100.0), row("t2", 4800.0, "fallback:graft/2.18")])
+    assert main([str(results), "--truth", str(tmp_path / "pairs")]) == 0
