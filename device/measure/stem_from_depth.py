@@ -15,7 +15,7 @@ and up). The union itself is unknown, so the value is flagged `fallback:stem-fro
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -67,13 +67,17 @@ def _row_width_px(band: np.ndarray, step: int) -> float:
 
 
 def find_stem_in_map(dense: DenseDisparity, tree_box_px: tuple[float, float, float, float],
-                     canopy_depth_mm: float, centre_x_px: float | None = None) -> tuple[StemInMap | None, str | None]:
+                     canopy_depth_mm: float, centre_x_px: float | None = None,
+                     with_base: bool = True) -> tuple[StemInMap | None, str | None]:
     """The target's stem in the dense map below its canopy, or (None, why): of the upright bands in the box,
     the one nearest `centre_x_px` (the view's centre column: the phone is pointed at the target; default the
     box's middle). All in virtual px."""
     x1, y1, x2, y2 = tree_box_px
     cx = (x1 + x2) / 2 if centre_x_px is None else centre_x_px
-    plane, _, n = fit_ground_plane(dense, tree_box_px, cx)
+    # every other cell is plenty for a plane that only has to tell 'above the ground' by a pixel, and four
+    # times cheaper (the full fit is the ground contact's, which needs its precision)
+    coarse = replace(dense, disparity_px=dense.disparity_px[::2, ::2], step=2 * dense.step)
+    plane, _, n = fit_ground_plane(coarse, tree_box_px, cx)
     if plane is None:
         return None, f"too little ground in the dense map to tell the stem from it ({n} cells)"
     a, b, c = plane
@@ -116,6 +120,8 @@ def find_stem_in_map(dense: DenseDisparity, tree_box_px: tuple[float, float, flo
     if not found:
         return None, why
     stem = min(found, key=lambda s: abs(s.x_px - cx))
+    if not with_base:
+        return stem, None
     gc = find_ground_contact(dense, tree_box_px, stem.x_px, stem.disparity_px)
     return StemInMap(stem.x_px, stem.width_px, stem.disparity_px, stem.depth_mm, gc.y_px, stem.run_cells), None
 
@@ -176,7 +182,7 @@ def check_stem_depth(objects: list[ObjectDepth], dense: DenseDisparity | None, m
         return {"reason": "no canopy depth in the dense map", "matched_parts": len(matched)}
     median = float(np.median([o.depth_mm for o in matched]))
     x_v = max(parts, key=lambda o: o.box[3]).center[0] * main_scale
-    stem, why = find_stem_in_map(dense, box_v, canopy_mm, x_v)
+    stem, why = find_stem_in_map(dense, box_v, canopy_mm, x_v, with_base=False)
     if stem is None:
         return {"reason": why, "matched_parts": len(matched)}
     return {"stem_median_mm": round(median, 1), "dense_depth_mm": round(stem.depth_mm, 1),
