@@ -25,3 +25,19 @@ def test_label_size_follows_the_scale():
     h_small = draw_label(small, "height: 2141 mm", 10, 100, 0.5, (255, 255, 255))
     h_large = draw_label(large, "height: 2141 mm", 10, 200, 1.5, (255, 255, 255))
     assert 2.3 < h_large / h_small < 3.7
+
+
+def test_the_moved_target_box_and_the_found_stem_are_drawn():
+    from applepheno.device.measure.overlay import COLOURS, draw_overlay
+
+    value = {"value_mm": None, "flag": "missing"}
+    result = {"detections": [], "phenotypes": {"fruits": [], "trunk_diameter": value, "ground_diameter": value,
+                                               "tree_height": value, "tree_depth_mm": None},
+              "centre_stem": {"box_px": [500.0, 100.0, 900.0, 700.0]},
+              "stem_from_depth": {"trunk_box_main_px": [680.0, 500.0, 720.0, 600.0]}}
+    img = draw_overlay(np.zeros((800, 1200, 3), np.uint8), result, 1.0)
+    for (x, y), colour in (((500, 400), COLOURS["whole_tree"]), ((680, 550), COLOURS["trunk"])):
+        assert tuple(int(v) for v in img[y, x]) == colour  # a box edge in its class's colour
+    plain = draw_overlay(np.zeros((800, 1200, 3), np.uint8), {**result, "centre_stem": None,
+                                                              "stem_from_depth": None}, 1.0)
+    assert not plain[400, 500].any()

@@ -60,6 +60,15 @@ def draw_overlay(main_bgr: np.ndarray, result: dict, main_scale: float, max_side
             y = int(round((top["box_top_px"] + top["trimmed_px"]) * k))
             cv2.line(img, (int(box[0] * k), y), (int(box[2] * k), y), COLOURS["whole_tree"], thick * 2, cv2.LINE_AA)
             draw_label(img, "tree top (stereo)", int(box[0] * k) + 4, y - 4, font, COLOURS["whole_tree"], alpha=0.45)
+    # what the pair decided beside the detector: the target's box moved onto the centre stem, the stem it found
+    moved = (result.get("centre_stem") or {}).get("box_px")
+    found = (result.get("stem_from_depth") or {}).get("trunk_box_main_px")
+    for box, label, colour in ((moved, "target: the tree on the centre stem", COLOURS["whole_tree"]),
+                               (found, "stem (dense map)", COLOURS["trunk"])):
+        if box is not None:
+            x1, y1, x2, y2 = (int(round(v * k)) for v in box)
+            cv2.rectangle(img, (x1, y1), (x2, y2), colour, thick * 2, cv2.LINE_AA)
+            draw_label(img, label, x1 + 4, y2 - 4, font, colour, alpha=0.45)
     lines = []
     for key, title in (("trunk_diameter", "trunk"), ("ground_diameter", "ground"), ("tree_height", "height")):
         v = ph[key]
