@@ -209,5 +209,6 @@ def test_cli_random_dataset_and_preview(tmp_path: Path) -> None:
     assert main(["sim", "preview", "--style", "random", "--scenes", "2", "--seed", "4", "--width", "72",
                  "--out", str(tmp_path / "p.png")]) == 0
     assert (tmp_path / "p.png").stat().st_size > 1000
+    # `sim pairs --style random` draws a look per tree (tests/test_sim_styles.py); an unknown look is refused
     with pytest.raises(SystemExit):
-        main(["sim", "pairs", "--style", "random", "--out", str(tmp_path / "pp")])  # pairs: fixed looks only
+        main(["sim", "pairs", "--style", "nosuch", "--out", str(tmp_path / "pp")])
