@@ -1,9 +1,9 @@
 #!/bin/bash
 set -x
 cd /work/main
-W=runs/train/mix_random/weights/best.pt
-C=runs/candidate_random
-E=runs/eval_random
+W=${W:-runs/train/mix_random/weights/best.pt}
+C=${C:-runs/candidate_random}
+E=${E:-runs/eval_random}
 mkdir -p $E
 .venv/bin/python -m applepheno export ncnn --weights $W --out $C --imgsz 1280 960 --two-pass frame > $E/export.log 2>&1
 .venv/bin/python -m applepheno export verify $C > $E/verify.log 2>&1; echo "verify rc $?" >> $E/verify.log

@@ -1,29 +1,4 @@
 #!/bin/bash
-set -x
-# epoch 2 of the mix_random run (resumed from epoch 1); the measuring rules of this commit (centre stem, stem from the map)
-cd /work/main
-W=runs/train/mix_random/weights/best.pt
-C=runs/candidate_random2
-E=runs/eval_random2
-mkdir -p $E
-.venv/bin/python -m applepheno export ncnn --weights $W --out $C --imgsz 1280 960 --two-pass frame > $E/export.log 2>&1
-.venv/bin/python -m applepheno export verify $C > $E/verify.log 2>&1; echo "verify rc $?" >> $E/verify.log
-SIDE=$(ls $C/*.yaml | head -1)
-.venv/bin/python -m applepheno measure runs/accuracy/pairs_final --model $SIDE --out $E/default30.csv > $E/measure_default.log 2>&1
-.venv/bin/python -m applepheno evaluate $E/default30.csv --truth runs/accuracy/pairs_final > $E/eval_default.txt 2>&1
-.venv/bin/python -m applepheno measure runs/heldout30 --model $SIDE --out $E/heldout30.csv > $E/measure_heldout.log 2>&1
-.venv/bin/python -m applepheno evaluate $E/heldout30.csv --truth runs/heldout30 > $E/eval_heldout.txt 2>&1
-cat > $E/ap.py <<'PY'
-import json, sys
-from applepheno.bench.detector_map import detector_map50
-from applepheno.device.detect.two_pass import TwoPassSettings
-side = sys.argv[1]
-for data in ("data/sim300-1280-paper/data.yaml", "data/heldout100-1280/all.yaml"):
-    for label, tp in (("one pass 1280", None), ("two passes, frame", TwoPassSettings(region="frame", window_px=1280))):
-        r = detector_map50(side, "ncnn", data, split="val", two_pass=tp, inside_tree=True)
-        print(json.dumps({"data": data, "how": label, "inside_tree": {"map50": r["map50"], "ap50": r["ap50_per_class"]},
-                          "all_labels": r["all_labels"], "images": r["images"], "input_px": r["input_px_mean"]}), flush=True)
-PY
-.venv/bin/python $E/ap.py $SIDE > $E/ap.jsonl 2> $E/ap.log
-.venv/bin/python -m applepheno val --weights $W --data ../shared/data/apples-bbch81 --imgsz 640 > $E/real_val.txt 2>&1
-echo done > $E/DONE
+# epoch 2 of the mix_random run (resumed from epoch 1), scored as epoch 1 was, with the measuring rules of its
+# commit (the target by its centre stem, the stem from the dense map, the stem-depth check)
+C=runs/candidate_random2 E=runs/eval_random2 bash "$(dirname "$0")/eval_epoch1.sh"
