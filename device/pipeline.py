@@ -400,13 +400,13 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
         tree, dense = dense_around_target(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px)
         if opts.target_agree_range is not None:
             objects, target = parts_at_target_depth(objects, tree, dense, cam.main_scale, opts.target_agree_range)
+    canopy_mm = None if target is None or target.unconfirmed else target.depth_mm
+    stem_check = check_stem_depth(objects, dense, cam.main_scale, pair.main.intrinsics, canopy_mm) \
+        if opts.stem_check else None
     stem_found = None
-    stem_check = check_stem_depth(objects, dense, cam.main_scale, pair.main.intrinsics,
-                                  None if target is None or target.unconfirmed else target.depth_mm)
     if opts.stem_from_depth:
-        objects, stem_found = add_stem_from_depth(
-            objects, dense, cam.main_scale, cam.focal_px, cam.to_main_px, pair.main.intrinsics,
-            None if target is None or target.unconfirmed else target.depth_mm)
+        objects, stem_found = add_stem_from_depth(objects, dense, cam.main_scale, cam.focal_px, cam.to_main_px,
+                                                  pair.main.intrinsics, canopy_mm)
     t_dense = time.perf_counter()
     timings["dense"] = (t_dense - t4) * 1000
     down = pair.gravity_main if opts.use_capture else None
@@ -422,7 +422,7 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     if down is None and ground is not None and ground.down is not None:
         down, posture_from = ground.down, "ground plane"
     phen = measure_tree(objects, pair.main.intrinsics, opts.measure, down, edges)
-    unconfirmed = flag_unconfirmed(phen, stem_check) if opts.stem_check else None
+    unconfirmed = flag_unconfirmed(phen, stem_check)
     if phen.tree_height.value_mm is not None:
         hd = phen.tree_height.detail
         if top_detail is not None:

@@ -11,7 +11,7 @@ target's. When the whole-tree box does not hold that stem, the box is moved side
 kept: neighbours in a row are alike) and boxes of other trees are set aside, so that everything after
 (the dense map, the depth check, the tree's top and base) works on the centred tree.
 
-Both constants were chosen on tuning pairs only (the default look, seeds 9001, and the random look,
+The constants were chosen on tuning pairs only (the default look, seed 9001, and the random look,
 seed 9201), never on the held-out look: docs/experiments.md, "The target by its stem".
 """
 

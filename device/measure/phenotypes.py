@@ -271,7 +271,7 @@ def measure_trunk(trunks: list[ObjectDepth], objects: list[ObjectDepth], cam: In
     cx, cy = lowest.center
     if lowest.match_reason == STEM_FROM_DEPTH:
         # The stem the dense map found gives the tree's depth and base, not a width: the map's band is 0.85-2.7 x
-        # the stem, and silhouette edges sought without a detector's box erred by 26-52 % on the tuning trees
+        # the stem, and silhouette edges sought without a detector's box erred by 25-58 % on the tuning trees
         # (docs/experiments.md, "The stem without the detector").
         return Value(None, MISSING, detail={"reason": "no trunk or graft box; the stem the dense map found gives "
                                                       "the tree's depth, not its width"}), incl

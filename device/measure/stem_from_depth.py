@@ -5,12 +5,16 @@ shows the stem: below the crown, in front of the ground, at the tree's depth. In
 of the tree's box a cell is "standing" when its disparity is that of the near row (0.95-1.6 x the canopy's
 depth: the stem stands behind the crown's front, at 1.10-1.29 x it on the tuning trees of target.py) and
 clearly above the ground plane's disparity at that cell (the ground seen above the stem's foot lies behind
-it). The stem is the column band whose standing cells run furthest upwards, nearest the box's middle.
+it). The stem is the column band whose standing cells run furthest upwards, nearest the view's centre.
 
-Its width is then read as the trunk's is, from the full-resolution silhouette edges (pipeline.read_stem_edges),
-on a stand-in trunk box READ_FROM_MM to READ_TO_MM above the stem's ground contact: above the graft unions of
-the tuning trees (110-360 mm high, read 100 mm above) and, on most of them, below the first scaffold (467 mm
-and up). The union itself is unknown, so the value is flagged `fallback:stem-from-depth`, never `measured`.
+A stand-in trunk box is put on it, READ_FROM_MM to READ_TO_MM above its ground contact (above the graft
+unions of the tuning trees, 110-360 mm high, and below most first scaffolds, 467 mm and up). It gives the
+tree's depth (flagged `fallback:stem-from-depth#<i>`) and its base, not a width: the map's band is 0.85-2.7 x
+the stem, and silhouette edges sought without a detector's box erred by 25-58 % on the tuning trees
+(docs/experiments.md, "The stem without the detector"), so the trunk stays missing, with the reason.
+
+The same band at the detector's stem column checks the detector's stem depth (check_stem_depth); a depth
+the map does not confirm flags the tree's values `unconfirmed:stem-depth` (flag_unconfirmed).
 """
 
 from __future__ import annotations
