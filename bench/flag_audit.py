@@ -19,8 +19,7 @@ from pathlib import Path
 from applepheno.device.measure.phenotypes import MEASURED
 from applepheno.device.measure.plausibility import RANGES
 
-TREE_VALUES = (("trunk_diameter", "trunk_diameter"), ("ground_diameter", "ground_diameter"),
-               ("tree_height", "tree_height"))
+TREE_VALUES = ("trunk_diameter", "ground_diameter", "tree_height")  # each its own plausibility rule
 DEPTH_OFF = 0.10
 
 
@@ -41,12 +40,12 @@ def audit(results_csv: Path, truth_root: Path) -> dict:
             off = float(r["tree_depth_mm"]) / true_depth - 1.0
             if abs(off) > DEPTH_OFF:
                 out["depth_off"] += 1
-                measured = [name for name, _ in TREE_VALUES if r[f"{name}_flag"] == MEASURED]
+                measured = [name for name in TREE_VALUES if r[f"{name}_flag"] == MEASURED]
                 if measured:
                     out["depth_off_measured"].append(f"{r['tree']} ({off:+.0%}: {', '.join(measured)})")
-        for name, rule in TREE_VALUES:
+        for name in TREE_VALUES:
             v = r[f"{name}_mm"]
-            if v and r[f"{name}_flag"] == MEASURED and not RANGES[rule].holds(float(v)):
+            if v and r[f"{name}_flag"] == MEASURED and not RANGES[name].holds(float(v)):
                 out["implausible_measured"].append(f"{r['tree']} {name} {float(v):.1f}")
     fruits = results_csv.with_name(results_csv.stem + "_fruits.csv")
     if fruits.is_file():
