@@ -15,7 +15,7 @@ import numpy as np
 
 from applepheno.device.capture.pair import RecordedPair, load_images, read_pair
 from applepheno.device.geometry import Intrinsics
-from applepheno.device.measure.centre_stem import recentre_target
+from applepheno.device.measure.centre_stem import recentre_target, tree_from_stem
 from applepheno.device.measure.ground_contact import STEM_BAND, GroundPosture, find_ground_contact, posture_from_ground
 from applepheno.device.measure.phenotypes import (
     MeasureOptions,
@@ -395,6 +395,16 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     recentred = None
     if opts.centre_stem:
         objects, recentred = recentre_target(objects, pair.main.intrinsics)
+        if recentred is None and opts.measure.tree_top == "stereo":
+            laid, recentred = tree_from_stem(objects, pair.main.intrinsics)
+            # a box laid from the image's top row has no top of its own: keep it only where the stereo scan
+            # finds the tree's (else the objects stay as the detector left them)
+            trimmed, top = trim_tree_top(laid, vp, pair.main.intrinsics, (d_min, d_max), offset_px) \
+                if recentred is not None else (laid, None)
+            if top is not None and "trimmed_px" in top:
+                objects = trimmed
+            elif recentred is not None:
+                recentred = None
     target, dense = None, None
     if opts.target_agree_range is not None or opts.measure.tree_base == "stereo":
         tree, dense = dense_around_target(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px)
@@ -474,8 +484,9 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
         flags.append(f"{len(target.dropped)} part(s) dropped: not at the target tree's depth "
                      f"({', '.join(sorted({d['class'] for d in target.dropped}))})")
     if recentred is not None:
-        flags.append(f"whole-tree box moved onto the stem nearest the centre (x {recentred['centre_stem']['x_px']:.0f} "
-                     "px): the detected box missed it")
+        why = "the detected box missed it" if "detected_box_px" in recentred else "none was detected"
+        x = recentred["centre_stem"]["x_px"]
+        flags.append(f"whole-tree box on the stem nearest the centre (x {x:.0f} px): {why}")
     if unconfirmed:
         flags.append(f"stem depth unconfirmed: {unconfirmed}")
     if stem_found is not None and stem_found["found"]:

@@ -3,8 +3,16 @@
 Each test names the mutation of the rule that makes it fail.
 """
 
+import pytest
+
 from applepheno.device.geometry import Intrinsics
-from applepheno.device.measure.centre_stem import centre_stem, find_stems, recentre_target
+from applepheno.device.measure.centre_stem import (
+    TREE_FROM_STEM,
+    centre_stem,
+    find_stems,
+    recentre_target,
+    tree_from_stem,
+)
 from applepheno.device.measure.phenotypes import ObjectDepth, select_target
 
 CAM = Intrinsics(3000.0, 1736.0, 2312.0, 3472, 4624)
@@ -83,3 +91,30 @@ def test_another_detected_box_that_holds_the_stem_is_taken_as_it_is():
     trees = [o for o in kept if o.cls_name == "whole_tree"]
     assert [o.index for o in trees] == [21] and trees[0].box == (1200, 300.0, 2600, 3100.0)
     assert detail["set_aside"] == [20]
+
+
+def test_without_any_tree_box_one_is_laid_on_the_centre_stem():
+    # Mutation caught: leaving the tree without a box (no height), or spanning it over the neighbours' stems.
+    objs = stem(0, 700, [4000, 4100, 3900]) + stem(10, 1710, [4200, 4150, 4300]) + stem(20, 2750, [4100, 4000])
+    kept, detail = tree_from_stem(objs, CAM)
+    laid = next(o for o in kept if o.cls_name == "whole_tree")
+    x1, y1, x2, y2 = laid.box
+    assert laid.match_reason == TREE_FROM_STEM and detail["centre_stem"]["x_px"] == 1710
+    assert y1 == 0.0 and y2 == 3000.0  # from the image's top to the stem's lowest box
+    assert x1 == pytest.approx((700 + 1710) / 2) and x2 == pytest.approx((1710 + 2750) / 2)  # half-way
+    assert {o.index for o in select_target(kept, CAM) if o.cls_name == "trunk"} == {10, 11, 12}
+    # alone in the row: 750 mm either side at the stem's depth
+    alone, _ = tree_from_stem(stem(10, 1710, [4200, 4150, 4300]), CAM)
+    box = alone[-1].box
+    assert box[2] - box[0] == pytest.approx(2 * 750.0 * CAM.focal_px / 4200.0)
+    # a detected box, however poor, is not replaced here
+    assert tree_from_stem(objs + [tree(30, 60, 1530)], CAM)[1] is None
+
+
+def test_a_height_on_a_laid_box_is_flagged():
+    from applepheno.device.measure.phenotypes import measure_tree
+
+    objs = stem(0, 1710, [4200, 4150, 4300])
+    kept, _ = tree_from_stem(objs, CAM)
+    # Mutation caught: the height of a box the detector never drew going out `measured`.
+    assert measure_tree(kept, CAM).tree_height.flag == "fallback:tree-from-stem"

@@ -22,12 +22,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from applepheno.device.geometry import Intrinsics
-from applepheno.device.measure.phenotypes import ObjectDepth, select_target
+from applepheno.device.measure.phenotypes import TREE_FROM_STEM, ObjectDepth, select_target
 
 CENTRE_SPAN = 0.25  # the target's stem stands within this share of the image width from its centre
 NEAR_ROW = 1.5  # a stem at most this many times the nearest stem's depth is in the near row (tuning: 1.45 max)
 MIN_MATCHED = 2  # matched parts it takes to give a stem a depth: one match alone is too often a mismatch
 STEM_CLASSES = ("trunk", "graft")
+HALF_WIDTH_MM = 750.0  # half a tree's box without neighbours to bound it: a spindle row's 1.5 m spacing
 
 
 @dataclass(frozen=True)
@@ -106,3 +107,29 @@ def recentre_target(objects: list[ObjectDepth], cam: Intrinsics, span: float = C
     kept = [chosen if o.index == chosen.index else o for o in objects
             if o.cls_name != "whole_tree" or o.index == chosen.index]
     return kept, detail
+
+
+def tree_from_stem(objects: list[ObjectDepth], cam: Intrinsics, span: float = CENTRE_SPAN,
+                   near_row: float = NEAR_ROW) -> tuple[list[ObjectDepth], dict | None]:
+    """No whole-tree box at all: one laid on the centre stem, so the tree still gets a top and a base.
+
+    It spans the image from its top row (the stereo top scan lowers it to the tree's) to the stem's lowest
+    box (the ground contact moves it to the stem's foot), and sideways half-way to the near row's
+    neighbouring stems, else HALF_WIDTH_MM either side at the stem's depth. Its height is flagged
+    `fallback:tree-from-stem`.
+    """
+    if any(o.cls_name == "whole_tree" for o in objects):
+        return objects, None
+    stems = find_stems(objects)
+    stem = centre_stem(stems, cam, span, near_row)
+    if stem is None or stem.depth_mm is None:
+        return objects, None
+    default = HALF_WIDTH_MM * cam.focal_px / stem.depth_mm
+    near = [s for s in stems if s is not stem and s.depth_mm is not None and s.depth_mm <= near_row * stem.depth_mm]
+    left = min((stem.x_px - s.x_px for s in near if s.x_px < stem.x_px), default=2 * default) / 2
+    right = min((s.x_px - stem.x_px for s in near if s.x_px > stem.x_px), default=2 * default) / 2
+    bottom = max(o.box[3] for o in objects if o.index in stem.parts)
+    box = (max(0.0, stem.x_px - left), 0.0, min(float(cam.width_px), stem.x_px + right), bottom)
+    tree = ObjectDepth(max(o.index for o in objects) + 1, "whole_tree", box, 0.0, None, None, TREE_FROM_STEM)
+    return [*objects, tree], {"centre_stem": stem.as_dict(), "box_px": [round(v, 1) for v in box],
+                              "how": "no whole-tree box: one laid on the centre stem"}

@@ -34,6 +34,7 @@ GRAFT_TO_TRUNK_RATIO = 2.18
 MEASURED = "measured"
 MISSING = "missing"
 STEM_FROM_DEPTH = "stem-from-depth"  # match_reason of a trunk box the pair found (measure/stem_from_depth.py)
+TREE_FROM_STEM = "tree-from-stem"  # match_reason of a whole-tree box laid on the centre stem (measure/centre_stem.py)
 
 
 @dataclass(frozen=True)
@@ -472,6 +473,9 @@ def measure_tree(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptio
         low = max(trunks + grafts, key=lambda o: o.box[3])
         anchor = low.center
     height = measure_height(tree, depth, src, cam, down, anchor)
+    if tree is not None and tree.match_reason == TREE_FROM_STEM and height.value_mm is not None:
+        # the box was laid on the stem by the pair, not drawn by the detector (measure/centre_stem.py)
+        height.flag = f"fallback:{TREE_FROM_STEM}"
     canopy = canopy_fruit_depths(objects, opts) if opts.fruit_depth == "canopy" else None
     fruits = [measure_fruit(f, objects, cam, opts, canopy) for f in objects if f.cls_name == "fruit"]
     phen = Phenotypes(trunk, graft, height, fruits, incl, depth, src)
