@@ -120,9 +120,13 @@ def test_the_detectors_stem_depth_is_checked_against_the_map():
     # the matches put the stem 25 % too far (a stem of another row, or mismatches): the map disagrees
     far = check_stem_depth([tree, *stem_boxes([4380, 4400, 4350])], orchard_map(), 1.0, cam, CANOPY_MM)
     assert "x the dense map's depth" in stem_depth_unconfirmed(far)
-    # Mutation caught: a stem depth resting on one or two matches taken as confirmed.
+    # one match the map agrees with is confirmed; one the map cannot check is not
+    # (mutation caught: a stem depth resting on one or two matches taken as confirmed without the map)
     few = check_stem_depth([tree, *stem_boxes([3500, None, None])], orchard_map(), 1.0, cam, CANOPY_MM)
-    assert "1 matched part" in stem_depth_unconfirmed(few)
+    assert few["matched_parts"] == 1 and stem_depth_unconfirmed(few) is None
+    unchecked = {"reason": "no upright band at the tree's depth below its canopy", "matched_parts": 1}
+    assert "1 matched part" in stem_depth_unconfirmed(unchecked)
+    assert stem_depth_unconfirmed({"reason": "no canopy depth in the dense map", "matched_parts": 5}) is None
 
 
 def test_an_unconfirmed_stem_depth_flags_the_trees_measured_values_only():

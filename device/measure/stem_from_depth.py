@@ -195,7 +195,7 @@ def check_stem_depth(objects: list[ObjectDepth], dense: DenseDisparity | None, m
 
 
 UNCONFIRMED = "unconfirmed:stem-depth"
-MIN_MATCHED_PARTS = 3  # a stem depth from fewer matched parts is not confirmed
+MIN_MATCHED_PARTS = 3  # a stem depth from fewer matched parts needs the dense map's to confirm it
 DENSE_AGREES = (0.9, 1.1)  # stem median / the dense map's stem depth that confirms it
 
 
@@ -209,13 +209,14 @@ def stem_depth_unconfirmed(check: dict | None) -> str | None:
     """
     if not check:
         return None
-    n = check.get("matched_parts")
-    if n is not None and n < MIN_MATCHED_PARTS:
-        return f"the stem's depth rests on {n} matched part(s)"
     ratio = check.get("ratio")
     if ratio is not None and not DENSE_AGREES[0] <= ratio <= DENSE_AGREES[1]:
         return (f"the stem's matches put it at {ratio:.2f} x the dense map's depth of the stem "
                 f"({check['stem_median_mm'] / 1000:.2f} against {check['dense_depth_mm'] / 1000:.2f} m)")
+    n = check.get("matched_parts")
+    if ratio is None and n is not None and n < MIN_MATCHED_PARTS:
+        # few matches are enough when the map agrees with them; without the map they are not
+        return f"the stem's depth rests on {n} matched part(s) and the dense map shows no stem to confirm it"
     return None
 
 
