@@ -243,6 +243,21 @@ def trim_tree_top(objects: list[ObjectDepth], vp: VirtualPair, main_cam: Intrins
     return [trimmed if o is tree else o for o in objects], detail
 
 
+def lay_tree_on_stem(objects: list[ObjectDepth], vp: VirtualPair, main_cam: Intrinsics,
+                     disparity_range: tuple[float, float], offset_px: float = 0.0
+                     ) -> tuple[list[ObjectDepth], dict | None]:
+    """No whole-tree box: one laid on the centre stem (centre_stem.tree_from_stem), its top where the stereo
+    scan finds the tree's. A box laid from the image's top row has no top of its own, so without that the
+    objects stay as the detector left them (None: nothing laid)."""
+    laid, detail = tree_from_stem(objects, main_cam)
+    if detail is None:
+        return objects, None
+    trimmed, top = trim_tree_top(laid, vp, main_cam, disparity_range, offset_px)
+    if top is None or "trimmed_px" not in top:
+        return objects, None
+    return trimmed, detail
+
+
 def _rescale_ultrawide(pair: RecordedPair, uw_dec: Intrinsics, scale: float) -> tuple[RecordedPair, Intrinsics]:
     """The pair and the decoded ultra-wide's intrinsics with the ultra-wide's pixel focal multiplied by scale."""
     intr = pair.ultrawide.intrinsics
@@ -396,15 +411,7 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     if opts.centre_stem:
         objects, recentred = recentre_target(objects, pair.main.intrinsics)
         if recentred is None and opts.measure.tree_top == "stereo":
-            laid, recentred = tree_from_stem(objects, pair.main.intrinsics)
-            # a box laid from the image's top row has no top of its own: keep it only where the stereo scan
-            # finds the tree's (else the objects stay as the detector left them)
-            trimmed, top = trim_tree_top(laid, vp, pair.main.intrinsics, (d_min, d_max), offset_px) \
-                if recentred is not None else (laid, None)
-            if top is not None and "trimmed_px" in top:
-                objects = trimmed
-            elif recentred is not None:
-                recentred = None
+            objects, recentred = lay_tree_on_stem(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px)
     target, dense = None, None
     if opts.target_agree_range is not None or opts.measure.tree_base == "stereo":
         tree, dense = dense_around_target(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px)

@@ -140,6 +140,15 @@ def stand_in_trunk_box(stem: StemInMap, tree_box_px: tuple[float, float, float, 
     return (stem.x_px - half, base - READ_TO_MM * px_per_mm, stem.x_px + half, base - READ_FROM_MM * px_per_mm)
 
 
+def _box_and_canopy(tree: ObjectDepth, dense: DenseDisparity, main_scale: float, canopy_mm: float | None
+                    ) -> tuple[tuple[float, float, float, float], float | None]:
+    """The tree's box in virtual px, and its canopy depth: the one given, else the dense map's."""
+    box_v = tuple(v * main_scale for v in tree.box)
+    if canopy_mm is None:
+        canopy_mm, _ = canopy_depth_mm(dense, box_v)
+    return box_v, canopy_mm
+
+
 def add_stem_from_depth(objects: list[ObjectDepth], dense: DenseDisparity | None, main_scale: float,
                         focal_px: float, to_main_px, main_cam, canopy_mm: float | None = None
                         ) -> tuple[list[ObjectDepth], dict | None]:
@@ -152,19 +161,16 @@ def add_stem_from_depth(objects: list[ObjectDepth], dense: DenseDisparity | None
     tree = next((o for o in target if o.cls_name == "whole_tree"), None)
     if dense is None or tree is None or any(o.cls_name in ("trunk", "graft") for o in target):
         return objects, None
-    box_v = tuple(v * main_scale for v in tree.box)
-    if canopy_mm is None:
-        canopy_mm, _ = canopy_depth_mm(dense, box_v)
+    box_v, canopy_mm = _box_and_canopy(tree, dense, main_scale, canopy_mm)
     if canopy_mm is None:
         return objects, {"found": False, "reason": "no canopy depth in the dense map"}
     stem, why = find_stem_in_map(dense, box_v, canopy_mm, main_cam.cx_px * main_scale)
     if stem is None:
         return objects, {"found": False, "reason": why}
     bx = stand_in_trunk_box(stem, box_v, focal_px)
-    depth = stem.depth_mm
     (mx1, my1), (mx2, my2) = to_main_px([[bx[0], bx[1]], [bx[2], bx[3]]])
     trunk = ObjectDepth(max(o.index for o in objects) + 1, "trunk", (float(mx1), float(my1), float(mx2), float(my2)),
-                        0.0, depth, None, STEM_FROM_DEPTH)
+                        0.0, stem.depth_mm, None, STEM_FROM_DEPTH)
     return [*objects, trunk], {"found": True, "stem": stem.as_dict(),
                                "trunk_box_main_px": [round(float(v), 1) for v in trunk.box]}
 
@@ -179,9 +185,7 @@ def check_stem_depth(objects: list[ObjectDepth], dense: DenseDisparity | None, m
     matched = [o for o in parts if o.depth_mm is not None]
     if dense is None or tree is None or not matched:
         return None
-    box_v = tuple(v * main_scale for v in tree.box)
-    if canopy_mm is None:
-        canopy_mm, _ = canopy_depth_mm(dense, box_v)
+    box_v, canopy_mm = _box_and_canopy(tree, dense, main_scale, canopy_mm)
     if canopy_mm is None:
         return {"reason": "no canopy depth in the dense map", "matched_parts": len(matched)}
     median = float(np.median([o.depth_mm for o in matched]))
