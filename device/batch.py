@@ -49,6 +49,7 @@ class BatchSettings:
     graft_width: str = "narrower"
     ground_posture: bool = True
     centre_stem: bool = True
+    fruit_size: str = "outline"
     calib: str | None = None
     self_calibrate: bool = False
     use_capture: bool = True
@@ -158,7 +159,7 @@ def worker_tools(settings: BatchSettings):
                            ground_posture=settings.ground_posture, centre_stem=settings.centre_stem,
                            measure=MeasureOptions(trunk_method=settings.trunk_method, tree_depth=settings.tree_depth,
                                                   graft_width=settings.graft_width, tree_top=settings.tree_top,
-                                                  tree_base=settings.tree_base))
+                                                  tree_base=settings.tree_base, fruit_size=settings.fruit_size))
     _LOCAL.tools = (settings, detector, opts)
     return detector, opts
 

@@ -16,6 +16,7 @@ import numpy as np
 from applepheno.device.capture.pair import RecordedPair, load_images, read_pair
 from applepheno.device.geometry import Intrinsics
 from applepheno.device.measure.centre_stem import recentre_target, tree_from_stem
+from applepheno.device.measure.fruit_outline import trace_fruit
 from applepheno.device.measure.ground_contact import STEM_BAND, GroundPosture, find_ground_contact, posture_from_ground
 from applepheno.device.measure.phenotypes import (
     MeasureOptions,
@@ -438,7 +439,12 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     posture_from = None  # measure_height names capture.json's gravity "gravity"
     if down is None and ground is not None and ground.down is not None:
         down, posture_from = ground.down, "ground plane"
-    phen = measure_tree(objects, pair.main.intrinsics, opts.measure, down, edges)
+    outlines = None
+    if opts.measure.fruit_size == "outline":
+        # traced in the main photo as decoded, which is finer than the virtual image
+        fruit = {o.index: o.box for o in select_target(objects, pair.main.intrinsics) if o.cls_name == "fruit"}
+        outlines = trace_fruit(main_img, main_dec.focal_px / pair.main.intrinsics.focal_px, fruit)
+    phen = measure_tree(objects, pair.main.intrinsics, opts.measure, down, edges, outlines)
     unconfirmed = flag_unconfirmed(phen, stem_check)
     if phen.tree_height.value_mm is not None:
         hd = phen.tree_height.detail

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from applepheno.device.geometry import Intrinsics, project_px
+from applepheno.device.measure.fruit_outline import FruitOutline
 from applepheno.device.measure.phenotypes import MeasureOptions, ObjectDepth, measure_tree
 
 CAM = Intrinsics(focal_px=3000.0, cx_px=1499.5, cy_px=1999.5, width_px=3000, height_px=4000)
@@ -39,11 +40,17 @@ def test_fruit_size_from_surface_depth():
     centre = (150.0, -300.0, 2500.0)
     box = sphere_box(centre, 80.0, 72.0)
     surface_depth = centre[2] - 40.0  # the match sees the near surface
-    ph = measure_tree([obj(0, "fruit", box, surface_depth)], CAM)
+    # the fruit's rim traced as the box's own extents: measured, and the diameters are the box's
+    rim = FruitOutline(True, box[2] - box[0], box[3] - box[1], ((box[0] + box[2]) / 2, (box[1] + box[3]) / 2))
+    ph = measure_tree([obj(0, "fruit", box, surface_depth)], CAM, outlines={0: rim})
     f = ph.fruits[0]
-    assert f.horizontal.flag == "measured"
+    assert f.horizontal.flag == "measured" and f.horizontal.detail["size_from"] == "outline"
     assert f.horizontal.value_mm == pytest.approx(80.0, rel=0.01)
     assert f.vertical.value_mm == pytest.approx(72.0, rel=0.01)
+    # with no outline, the box gives the same numbers, but flagged as the fallback it is
+    boxed = measure_tree([obj(0, "fruit", box, surface_depth)], CAM).fruits[0]
+    assert boxed.horizontal.flag == "fallback:box" and boxed.horizontal.detail["outline_refused"] == "not traced"
+    assert boxed.horizontal.value_mm == pytest.approx(f.horizontal.value_mm, rel=1e-9)
     # without the surface-to-centre correction the fruit comes out small by about radius / depth
     plain = measure_tree([obj(0, "fruit", box, surface_depth)], CAM, MeasureOptions(surface_to_centre=False))
     assert plain.fruits[0].horizontal.value_mm < 80.0 * (1 - 0.01)

@@ -41,3 +41,20 @@ def test_the_moved_target_box_and_the_found_stem_are_drawn():
     plain = draw_overlay(np.zeros((800, 1200, 3), np.uint8), {**result, "centre_stem": None,
                                                               "stem_from_depth": None}, 1.0)
     assert not plain[400, 500].any()
+
+
+def test_a_fruit_is_drawn_with_the_rim_its_size_came_from():
+    from applepheno.device.measure.overlay import draw_overlay
+
+    value = {"value_mm": None, "flag": "missing"}
+    rim = {"value_mm": 80.0, "flag": "measured", "size_from": "outline", "outline_px": [600.0, 400.0, 200.0, 160.0]}
+    fruit = {"index": 0, "box": [480.0, 300.0, 720.0, 500.0], "horizontal": rim, "vertical": {**rim, "value_mm": 64.0}}
+    result = {"detections": [{"class": "fruit", "box_main_px": fruit["box"], "match": None, "depth_mm": None}],
+              "phenotypes": {"fruits": [fruit], "trunk_diameter": value, "ground_diameter": value,
+                             "tree_height": value, "tree_depth_mm": None}}
+    img = draw_overlay(np.zeros((800, 1200, 3), np.uint8), result, 1.0)
+    assert (img[400, 697:704] > 200).all(axis=1).any()  # the rim's right end, in white, inside the box
+    boxed = {**fruit, "horizontal": {**rim, "outline_px": None}, "vertical": {**rim, "outline_px": None}}
+    plain = draw_overlay(np.zeros((800, 1200, 3), np.uint8), {**result, "phenotypes": {
+        **result["phenotypes"], "fruits": [boxed]}}, 1.0)
+    assert not (plain[400, 697:704] > 200).all(axis=1).any()

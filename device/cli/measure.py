@@ -55,6 +55,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--graft-width", choices=["narrower", "box", "edges"], default="narrower",
                         help="ground diameter from the graft box's width, the silhouette edges, or the narrower "
                              "of the two (default: both err wide with a detector)")
+    parser.add_argument("--fruit-size", choices=["outline", "box"], default="outline",
+                        help="fruit diameters from the ellipse fitted to each fruit's rim in the main photo, the box "
+                             "standing in (flagged fallback:box) where no rim is found; or from the box (the paper)")
     parser.add_argument("--no-ground-posture", action="store_true",
                         help="without capture.json's gravity, measure height in the plane facing the camera (the "
                              "paper's way) instead of along the 'down' of the ground plane seen by the pair")
@@ -109,7 +112,7 @@ def _settings(args: argparse.Namespace):
         conf=args.conf, nms=args.nms, trunk_stack=args.trunk_stack, mode=args.mode, trunk_method=args.trunk_method,
         tree_depth=args.tree_depth, tree_top=args.tree_top, tree_base=args.tree_base,
         depth_check=not args.no_depth_check, graft_width=args.graft_width, ground_posture=not args.no_ground_posture,
-        centre_stem=not args.no_centre_stem,
+        centre_stem=not args.no_centre_stem, fruit_size=args.fruit_size,
         calib=str(args.calib) if args.calib else None, self_calibrate=args.self_calibrate,
         use_capture=not args.no_capture, phone=args.phone, baseline_mm=args.baseline_mm,
         overlay=args.overlay is not None)

@@ -51,6 +51,12 @@ def draw_overlay(main_bgr: np.ndarray, result: dict, main_scale: float, max_side
         if i in fruit_by_index and fruit_by_index[i]["horizontal"]["value_mm"] is not None:
             f = fruit_by_index[i]
             label = f"{f['horizontal']['value_mm']:.0f}x{f['vertical']['value_mm']:.0f}mm"
+            rim = f["horizontal"].get("outline_px")
+            if rim:  # the fitted rim the diameters came from (device/measure/fruit_outline.py)
+                cx, cy, w, h = (v * k for v in rim)
+                axes = (max(1, int(round(w / 2))), max(1, int(round(h / 2))))
+                cv2.ellipse(img, (int(round(cx)), int(round(cy))), axes, 0, 0, 360, (255, 255, 255),
+                            max(1, thick // 2), cv2.LINE_AA)
         draw_label(img, label, x1, max(int(24 * font), y1 - 3), font, colour, alpha=0.45)
     top = ph["tree_height"].get("top") or {}
     if "trimmed_px" in top:  # the height's top, where the stereo scan found the tree (device/measure/tree_top.py)

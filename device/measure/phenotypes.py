@@ -26,6 +26,7 @@ from applepheno.device.geometry import (
     trunk_diameter_from_box,
     trunk_diameter_paper,
 )
+from applepheno.device.measure.fruit_outline import FruitOutline
 from applepheno.device.measure.plausibility import check_phenotypes
 
 # Paper section 2.7: mean ground (graft) diameter over trunk diameter in its ground truth.
@@ -59,6 +60,9 @@ class MeasureOptions:
     tree_base: str = "stereo"
     canopy_halfdepth_mm: float = 800.0  # fruit this far in front of / behind the stem are mismatches
     fruit_neighbours: int = 4
+    # "outline": a fruit's diameters from the ellipse of its rim (device/measure/fruit_outline.py), the box
+    # standing in, flagged, where no outline is found; "box": the detector box's width and height (the paper)
+    fruit_size: str = "outline"
 
 
 @dataclass
@@ -409,7 +413,8 @@ def canopy_fruit_depths(objects: list[ObjectDepth], opts: MeasureOptions) -> dic
 
 
 def measure_fruit(fruit: ObjectDepth, objects: list[ObjectDepth], cam: Intrinsics,
-                  opts: MeasureOptions, canopy: dict[int, tuple[float, str]] | None = None) -> FruitValue:
+                  opts: MeasureOptions, canopy: dict[int, tuple[float, str]] | None = None,
+                  outline: FruitOutline | None = None) -> FruitValue:
     if canopy is not None and fruit.index in canopy:
         depth, src = canopy[fruit.index]
     else:
@@ -419,12 +424,22 @@ def measure_fruit(fruit: ObjectDepth, objects: list[ObjectDepth], cam: Intrinsic
         return FruitValue(fruit.index, fruit.box, missing, missing)
     cx, cy = fruit.center
     flag = MEASURED if src.startswith("own-match") else src
+    w_px, h_px, detail = fruit.width, fruit.height, {}
+    if opts.fruit_size == "outline":
+        if outline is not None and outline.ok:
+            (cx, cy), w_px, h_px = outline.centre_px, outline.width_px, outline.height_px
+            detail = {"size_from": "outline", "outline_px": [round(v, 1) for v in (cx, cy, w_px, h_px)]}
+        else:
+            detail = {"size_from": "box",
+                      "outline_refused": "not traced" if outline is None else outline.reason}
+            if flag == MEASURED:
+                flag = "fallback:box"
     # Horizontal and vertical share the centre depth: the near surface sits half the *larger* size in front.
-    w_ratio = _width_mm(cx, cy, fruit.width, 1.0, cam)
-    h_ratio = _height_mm(cx, cy, fruit.height, 1.0, cam)
+    w_ratio = _width_mm(cx, cy, w_px, 1.0, cam)
+    h_ratio = _height_mm(cx, cy, h_px, 1.0, cam)
     centre = _centre_depth(depth, max(w_ratio, h_ratio), opts.surface_to_centre)
-    return FruitValue(fruit.index, fruit.box, Value(centre * w_ratio, flag, depth, src),
-                      Value(centre * h_ratio, flag, depth, src))
+    return FruitValue(fruit.index, fruit.box, Value(centre * w_ratio, flag, depth, src, dict(detail)),
+                      Value(centre * h_ratio, flag, depth, src, dict(detail)))
 
 
 def select_target(objects: list[ObjectDepth], cam: Intrinsics) -> list[ObjectDepth]:
@@ -447,8 +462,10 @@ def select_target(objects: list[ObjectDepth], cam: Intrinsics) -> list[ObjectDep
 
 
 def measure_tree(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptions | None = None,
-                 down: np.ndarray | None = None, edges: StemEdges | None = None) -> Phenotypes:
-    """All five phenotypes of one tree; `cam` are the full-resolution main-photo intrinsics."""
+                 down: np.ndarray | None = None, edges: StemEdges | None = None,
+                 outlines: dict[int, FruitOutline] | None = None) -> Phenotypes:
+    """All five phenotypes of one tree; `cam` are the full-resolution main-photo intrinsics; `outlines` the
+    fruit rims (main-photo px) by detection index."""
     opts = opts or MeasureOptions()
     objects = select_target(objects, cam)
     trunks = [o for o in objects if o.cls_name == "trunk"]
@@ -477,7 +494,9 @@ def measure_tree(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptio
         # the box was laid on the stem by the pair, not drawn by the detector (measure/centre_stem.py)
         height.flag = f"fallback:{TREE_FROM_STEM}"
     canopy = canopy_fruit_depths(objects, opts) if opts.fruit_depth == "canopy" else None
-    fruits = [measure_fruit(f, objects, cam, opts, canopy) for f in objects if f.cls_name == "fruit"]
+    outlines = outlines or {}
+    fruits = [measure_fruit(f, objects, cam, opts, canopy, outlines.get(f.index))
+              for f in objects if f.cls_name == "fruit"]
     phen = Phenotypes(trunk, graft, height, fruits, incl, depth, src)
     check_phenotypes(phen)  # a number outside the physical ranges is kept, but flagged, never "measured"
     return phen
