@@ -76,10 +76,9 @@ def _edge_candidates(img: np.ndarray, box: tuple[float, float, float, float], n_
         return None
     # Smoothing in proportion to the fruit: lenticels and skin speckle are finer than the rim.
     f = cv2.GaussianBlur(crop.astype(np.float32), (0, 0), max(0.7, r_box / 25))
-    if f.ndim == 2:
-        f = f[:, :, None]
-    gx = np.stack([cv2.Sobel(f[:, :, c], cv2.CV_32F, 1, 0, ksize=3) for c in range(f.shape[2])], axis=-1)
-    gy = np.stack([cv2.Sobel(f[:, :, c], cv2.CV_32F, 0, 1, ksize=3) for c in range(f.shape[2])], axis=-1)
+    chans = cv2.split(f)
+    gx = [cv2.Sobel(ch, cv2.CV_32F, 1, 0, ksize=3) for ch in chans]
+    gy = [cv2.Sobel(ch, cv2.CV_32F, 0, 1, ksize=3) for ch in chans]
     theta = np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
     ct, st = np.cos(theta), np.sin(theta)
     rho = 1.0 / np.sqrt((ct / hw) ** 2 + (st / hh) ** 2)  # the box's inscribed ellipse, per ray
@@ -92,9 +91,9 @@ def _edge_candidates(img: np.ndarray, box: tuple[float, float, float, float], n_
     # The rim's gradient points across it, along the ray: only the radial part counts, over all channels,
     # whatever its sign (a red fruit on green leaves and a green fruit on a bright sky alike).
     energy = np.zeros(px.shape, np.float32)
-    for c in range(gx.shape[2]):
-        sx = cv2.remap(gx[:, :, c], px, py, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        sy = cv2.remap(gy[:, :, c], px, py, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    for gxc, gyc in zip(gx, gy):
+        sx = cv2.remap(gxc, px, py, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        sy = cv2.remap(gyc, px, py, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         energy += (sx * ct[:, None] + sy * st[:, None]) ** 2
     energy = np.sqrt(energy)
     inside = (px >= 0) & (px <= crop.shape[1] - 1) & (py >= 0) & (py <= crop.shape[0] - 1)
@@ -118,9 +117,9 @@ def _edge_candidates(img: np.ndarray, box: tuple[float, float, float, float], n_
     qx, qy = (xs - ox).astype(np.float32), (ys - oy).astype(np.float32)
     jxx = np.zeros(qx.shape, np.float32)
     jxy, jyy = jxx.copy(), jxx.copy()
-    for c in range(gx.shape[2]):
-        sx = cv2.remap(gx[:, :, c], qx, qy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        sy = cv2.remap(gy[:, :, c], qx, qy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    for gxc, gyc in zip(gx, gy):
+        sx = cv2.remap(gxc, qx, qy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        sy = cv2.remap(gyc, qx, qy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         jxx += sx * sx
         jxy += sx * sy
         jyy += sy * sy
@@ -134,15 +133,6 @@ def _conics(pts: np.ndarray) -> np.ndarray:
     a = np.stack([x * y, y * y, x, y, np.ones_like(x)], axis=-1)
     with np.errstate(all="ignore"):
         return np.linalg.solve(a + np.eye(5) * 1e-9, -(x * x)[..., None])[..., 0]
-
-
-def _sampson(coef: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Approximate geometric distance of points to each conic: (m, 5) with (n,) -> (m, n)."""
-    b, c, d, e, f = (coef[:, i:i + 1] for i in range(5))
-    q = x * x + b * x * y + c * y * y + d * x + e * y + f
-    gx = 2 * x + b * y + d
-    gy = b * x + 2 * c * y + e
-    return np.abs(q) / np.sqrt(gx * gx + gy * gy + 1e-12)
 
 
 def _conic_of(ex: float, ey: float, da: float, db: float, ang_deg: float, cx: float, cy: float,
@@ -162,14 +152,19 @@ def _conic_of(ex: float, ey: float, da: float, db: float, ang_deg: float, cx: fl
 
 
 def _rim_distance(coef: np.ndarray, u: np.ndarray, v: np.ndarray, normal: np.ndarray) -> np.ndarray:
-    """Distance of each candidate to each conic, infinite where the edge runs across the conic rather than
-    along it: a leaf's straight edge crosses the rim's ellipse, it does not follow it. (m, 5) -> (m, n)."""
-    d = _sampson(coef, u[None, :], v[None, :])
-    b, c, dd, e = (coef[:, i:i + 1] for i in range(4))
-    gx = 2 * u[None, :] + b * v[None, :] + dd
-    gy = b * u[None, :] + 2 * c * v[None, :] + e
-    along = np.abs(np.cos(np.arctan2(gy, gx) - normal[None, :])) >= math.cos(math.radians(NORMAL_TOL_DEG))
-    return np.where(along, d, np.inf)
+    """Distance of each candidate to each conic (Sampson's first-order distance), infinite where the edge runs
+    across the conic rather than along it: a leaf's straight edge crosses the rim's ellipse, it does not follow
+    it. (m, 5) with (n,) -> (m, n)."""
+    b, c, dd, e, f = (coef[:, i:i + 1] for i in range(5))
+    u, v = u[None, :], v[None, :]
+    q = u * u + b * u * v + c * v * v + dd * u + e * v + f
+    gx = 2 * u + b * v + dd
+    gy = b * u + 2 * c * v + e
+    norm = np.sqrt(gx * gx + gy * gy + 1e-12)
+    # |cos| of the angle between the conic's normal and the edge's: a dot product with the edge's unit normal
+    along = np.abs(gx * np.cos(normal)[None, :] + gy * np.sin(normal)[None, :]) >= \
+        math.cos(math.radians(NORMAL_TOL_DEG)) * norm
+    return np.where(along, np.abs(q) / norm, np.inf)
 
 
 def _in_runs(flags: np.ndarray, n: int) -> np.ndarray:
