@@ -42,3 +42,16 @@ def test_a_tree_too_far_or_an_absurd_value_flagged_measured_is_counted(tmp_path:
 def test_clean_results_pass(tmp_path: Path):
     results = write(tmp_path, [row("t1", 4100.0), row("t2", 4800.0, "fallback:graft/2.18")])
     assert main([str(results), "--truth", str(tmp_path / "pairs")]) == 0
+
+
+def test_a_fruit_row_is_not_measured_when_one_of_its_diameters_is_not():
+    # Mutation caught: the row's flag taken from the horizontal diameter alone: a 134 mm vertical diameter,
+    # flagged implausible in the JSON, went out `measured` in results_fruits.csv.
+    from applepheno.device.measure.results import fruit_rows
+
+    h = {"value_mm": 114.4, "flag": "measured", "depth_mm": 4685.4}
+    v = {"value_mm": 133.7, "flag": "implausible:fruit_diameter", "depth_mm": 4685.4}
+    result = {"phenotypes": {"fruits": [{"index": 3, "box": [0, 0, 10, 10], "horizontal": h, "vertical": v},
+                                        {"index": 4, "box": [0, 0, 10, 10], "horizontal": h, "vertical": h}]}}
+    rows = fruit_rows("tree_0004", result)
+    assert [r["flag"] for r in rows] == ["implausible:fruit_diameter", "measured"]

@@ -13,6 +13,7 @@ import os
 import tempfile
 from pathlib import Path
 
+from applepheno.device.measure.phenotypes import MEASURED
 from applepheno.device.measure.plausibility import is_implausible
 
 TREE_COLUMNS = [
@@ -123,6 +124,13 @@ def tree_row(name: str, result: dict | None, error: str | None = None) -> dict:
     }
 
 
+def fruit_flag(fruit: dict) -> str:
+    """One flag for a fruit's row: an implausible diameter first, then any other that is not `measured`, so
+    a row never reads `measured` when one of its two values is not."""
+    flags = [fruit["horizontal"]["flag"], fruit["vertical"]["flag"]]
+    return next((f for f in flags if is_implausible(f)), next((f for f in flags if f != MEASURED), flags[0]))
+
+
 def fruit_rows(name: str, result: dict) -> list[dict]:
     rows = []
     for f in result["phenotypes"]["fruits"]:
@@ -130,7 +138,7 @@ def fruit_rows(name: str, result: dict) -> list[dict]:
         rows.append({"tree": name, "fruit": f["index"], "x1": x1, "y1": y1, "x2": x2, "y2": y2,
                      "horizontal_mm": _fmt(f["horizontal"]["value_mm"]),
                      "vertical_mm": _fmt(f["vertical"]["value_mm"]),
-                     "depth_mm": _fmt(f["horizontal"]["depth_mm"], 1), "flag": f["horizontal"]["flag"]})
+                     "depth_mm": _fmt(f["horizontal"]["depth_mm"], 1), "flag": fruit_flag(f)})
     return rows
 
 
