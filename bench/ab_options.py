@@ -36,7 +36,6 @@ class CachedDetector:
 
     def __init__(self, detector, drop: tuple[str, ...] = ()):
         self.detector, self.cache, self.drop = detector, {}, drop
-        self.spec = getattr(detector, "spec", None)  # a detector that reads pixels is shown what it would be
 
     def __call__(self, image: np.ndarray):
         key = hashlib.blake2b(image.tobytes(), digest_size=16).hexdigest()

@@ -14,7 +14,6 @@ import cv2
 import numpy as np
 
 from applepheno.device.capture.pair import RecordedPair, load_images, read_pair
-from applepheno.device.detect.view import detect_view
 from applepheno.device.geometry import Intrinsics
 from applepheno.device.measure.centre_stem import recentre_target, tree_from_stem
 from applepheno.device.measure.fruit_outline import trace_fruit
@@ -71,9 +70,6 @@ class PipelineOptions:
     # the stem's matched depth must agree with the dense map's (and rest on 3 matches), else its tree values are
     # flagged unconfirmed:stem-depth (measure/stem_from_depth.py)
     stem_check: bool = True
-    # a landscape photo is detected by its centre, cut to the portrait frame the detector was trained on
-    # (device/detect/view.py); "whole" letterboxes the whole frame
-    landscape_view: str = "centre"
 
 
 @dataclass
@@ -379,7 +375,7 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     timings["virtual_focal"] = (t2 - t1) * 1000
 
     cam = vp.camera
-    detections = detect_view(detector, vp.main, opts.landscape_view)
+    detections = detector(vp.main)
     t3 = time.perf_counter()
     timings["detect"] = (t3 - t2) * 1000
 
