@@ -54,6 +54,17 @@ def test_no_ground_is_no_base():
     assert "too little ground" in find_ground_contact(empty, (450.0, 200.0, 750.0, 1280.0), 600.0, 12.0).reason
 
 
+def test_a_ground_that_grows_too_slowly_to_place_the_base_is_refused():
+    """A phone 2 m up (slope 0.006) places the base well enough; at 4 m (0.003) a quarter pixel of disparity
+    moves the base by 83 rows, 8 % of the box. Mutations caught: the precision rule removed (the slow ground
+    accepted) or back at 3 % of the box (the 2 m ground refused, as it was on landscape tuning trees)."""
+    box = (450.0, 200.0, 750.0, 1280.0)
+    ok = find_ground_contact(_scene(1200.0, 12.0, slope=0.006, noise=0.1), box, 600.0, 12.0)
+    assert ok.reason is None and ok.y_px == pytest.approx(1200.0, abs=25.0)
+    slow = find_ground_contact(_scene(1200.0, 12.0, slope=0.003, noise=0.1), box, 600.0, 12.0)
+    assert slow.y_px is None and "grows too slowly" in slow.reason
+
+
 # --- the posture from the ground plane -----------------------------------------------------------------
 F, CX, CY, B = 1500.0, 600.0, 800.0, 12.0
 

@@ -28,9 +28,11 @@ MIN_CELLS = 200
 MAX_RESIDUAL_PX = 1.6  # rms of the trimmed fit, virtual px; real grounds gave 0.8-1.2 on tuning trees
 BASE_WINDOW = (0.6, 1.25)  # the base must lie within these fractions of the box's height from its top
 # The base row is only as good as the disparities: a stem disparity off by about a quarter pixel (what SGBM
-# resolves) moves it by 0.25 / b rows. It is used when that is under 3 % of the box's height.
+# resolves) moves it by 0.25 / b rows. It is used when that is under 5 % of the box's height: the box's own
+# bottom, which stands in otherwise, is further off than that (docs/experiments.md, "The ground contact in
+# landscape"); 3 % refused a third to a half of the landscape tuning trees, whose bases were good.
 DISPARITY_PRECISION_PX = 0.25
-MAX_BASE_ERROR = 0.03
+MAX_BASE_ERROR = 0.05
 
 
 @dataclass(frozen=True)
