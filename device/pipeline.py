@@ -288,7 +288,7 @@ def dense_around_target(objects: list[ObjectDepth], vp: VirtualPair, main_cam: I
 def set_tree_base(objects: list[ObjectDepth], dense: DenseDisparity | None, vp: VirtualPair, main_cam: Intrinsics,
                   offset_px: float = 0.0, posture: bool = False
                   ) -> tuple[list[ObjectDepth], dict | None, GroundPosture | None]:
-    """The target's whole-tree box with its bottom moved to where the stem meets the ground plane of the pair,
+    """The target's whole-tree box with its base set where the stem meets the ground plane of the pair,
     and what was done; with `posture`, also the phone's posture from the ground below that base row (below the
     box's bottom where the base was not found)."""
     target = select_target(objects, main_cam)
@@ -315,7 +315,8 @@ def set_tree_base(objects: list[ObjectDepth], dense: DenseDisparity | None, vp: 
         return objects, detail, ground
     new_bottom = float(cam.to_main_px([[0.0, gc.y_px]])[0][1])
     detail["moved_px"] = round(new_bottom - tree.box[3], 1)
-    based = replace(tree, box=(tree.box[0], tree.box[1], tree.box[2], new_bottom))
+    # The box keeps its bottom: a base above the lowest graft box must not take that graft from the tree.
+    based = replace(tree, base_y_px=new_bottom)
     return [based if o is tree else o for o in objects], detail, ground
 
 

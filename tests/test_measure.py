@@ -147,6 +147,25 @@ def test_tree_height_uses_trunk_depth_not_whole_tree_match():
     assert paper.value_mm > 1.5 * ours.value_mm
 
 
+def test_the_pairs_base_sets_the_heights_bottom_but_keeps_the_trees_parts():
+    """Mutation caught: the base written into the whole-tree box's bottom. A base read above the graft box's
+    centre then took the graft from the tree: the ground came from the trunk x 2.18 and not its own box."""
+    depth = 2500.0
+    top, root = np.array([0.0, -1800.0, depth]), np.array([0.0, 1300.0, depth])
+    (x1, y1), (x2, y2) = project_px(np.array([top - [700, 0, 0], root + [700, 0, 0]]), CAM)
+    trunk = leaning_section_box((0.0, 1000.0, depth), 60.0, 30.0, 0.0)
+    graft = sphere_box((0.0, 1180.0, depth), 65.4, 60.0)
+    base_y = float(project_px(np.array([[0.0, 1100.0, depth]]), CAM)[0, 1])  # above the graft's centre
+    tree = ObjectDepth(0, "whole_tree", (x1, y1, x2, y2), 0.9, None, base_y_px=base_y)
+    ph = measure_tree([tree, obj(1, "trunk", trunk, depth - 15.0), obj(2, "graft", graft, depth - 32.7)], CAM)
+    assert ph.ground_diameter.flag == "measured"
+    assert ph.ground_diameter.value_mm == pytest.approx(65.4, rel=0.03)
+    assert ph.tree_height.value_mm == pytest.approx(2900.0, rel=0.01)  # top to the base, not to the box's end
+    cut = ObjectDepth(0, "whole_tree", (x1, y1, x2, base_y), 0.9, None)  # the mutation: the box cut at the base
+    lost = measure_tree([cut, obj(1, "trunk", trunk, depth - 15.0), obj(2, "graft", graft, depth - 32.7)], CAM)
+    assert lost.ground_diameter.flag.startswith("fallback:trunk")
+
+
 def test_tree_height_along_gravity_with_pitched_phone():
     """A phone pitched down by 10 degrees: measuring in the image plane foreshortens, gravity does not."""
     pitch = math.radians(10.0)

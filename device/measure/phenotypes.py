@@ -76,6 +76,10 @@ class ObjectDepth:
     depth_mm: float | None  # own match, None when rejected
     match_score: float | None = None
     match_reason: str | None = None
+    # whole-tree box only: the main-photo row where the stem meets the ground (the pair's ground contact,
+    # measure/ground_contact.py), the height's bottom; the box itself stays as detected, so the parts inside
+    # it are still the tree's
+    base_y_px: float | None = None
 
     @property
     def center(self) -> tuple[float, float]:
@@ -364,6 +368,8 @@ def measure_height(tree: ObjectDepth | None, depth_mm: float | None, depth_src: 
     if depth_mm is None:
         return Value(None, MISSING, detail={"reason": "no depth for the tree"})
     x1, y1, x2, y2 = tree.box
+    if tree.base_y_px is not None:
+        y2 = tree.base_y_px
     cx = anchor_px[0] if anchor_px else (x1 + x2) / 2
     if down is None:
         h = distance_mm((cx, y1), (cx, y2), depth_mm, cam)
