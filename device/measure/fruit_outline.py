@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-# All chosen on tuning pairs (runs/tune9001, runs/tune_random30): docs/experiments.md, "Fruit from its outline".
+# All chosen on tuning pairs (runs/tune9001, runs/tune_random30): docs/experiments.md, "Fruit from its rim".
 N_RAYS = 48
 RADIAL_RANGE = (0.6, 1.6)  # where a ray looks for the rim, as a fraction of the box's own ellipse
 CANDIDATES_PER_RAY = 2  # the strongest edges on a ray; the rim is one of them, a leaf's edge may be the other
@@ -51,14 +51,6 @@ class FruitOutline:
         cx, cy = self.centre_px
         return FruitOutline(True, self.width_px * s, self.height_px * s, ((cx + 0.5) * s - 0.5, (cy + 0.5) * s - 0.5),
                             self.arc_deg, self.inlier_rays)
-
-    def as_dict(self) -> dict:
-        d = {"ok": self.ok, "arc_deg": round(self.arc_deg, 1), "inlier_rays": self.inlier_rays}
-        if self.ok:
-            d.update(width_px=round(self.width_px, 2), height_px=round(self.height_px, 2))
-        if self.reason:
-            d["reason"] = self.reason
-        return d
 
 
 def _edge_candidates(img: np.ndarray, box: tuple[float, float, float, float], n_rays: int
@@ -237,21 +229,20 @@ def fit_fruit_outline(img: np.ndarray, box: tuple[float, float, float, float], s
     if inl_ray.sum() < 5:
         return FruitOutline(False, inlier_rays=int(inl_ray.sum()), reason="rim edges do not lie on one ellipse")
     which = d[h].argmin(axis=1)
-    rays = np.flatnonzero(inl_ray)
-    pts = np.stack([xs[rays, which[rays]], ys[rays, which[rays]]], axis=-1).astype(np.float32)
-    (ex, ey), (da, db), ang = cv2.fitEllipse(pts)
-    for _ in range(REFITS):
+    for refit in range(REFITS + 1):
+        rays = np.flatnonzero(inl_ray)
+        pts = np.stack([xs[rays, which[rays]], ys[rays, which[rays]]], axis=-1).astype(np.float32)
+        (ex, ey), (da, db), ang = cv2.fitEllipse(pts)
+        if refit == REFITS:
+            break
         # the fitted ellipse picks its supporting candidates again, then is fitted to them
         coef_e = _conic_of(ex, ey, da, db, ang, cx, cy, scale)
         de = _rim_distance(coef_e[None], u.ravel(), v.ravel(), normal.ravel()).reshape(n_rays, -1)
         de = np.where(ok, de, np.inf)
-        inl_ray = de.min(axis=1) < tol
-        if inl_ray.sum() < 5:
+        again = de.min(axis=1) < tol
+        if again.sum() < 5:
             break
-        which = de.argmin(axis=1)
-        rays = np.flatnonzero(inl_ray)
-        pts = np.stack([xs[rays, which[rays]], ys[rays, which[rays]]], axis=-1).astype(np.float32)
-        (ex, ey), (da, db), ang = cv2.fitEllipse(pts)
+        inl_ray, which = again, de.argmin(axis=1)
     t = math.radians(ang)
     # The ellipse's own axes, not its extents: a fruit whose axis tilts in the image shows its true width
     # across the axis, while the extents (what a box measures) mix the two diameters.
