@@ -115,3 +115,35 @@ def main():
 
 if __name__ == "__main__":
     main()
+
+
+def posture_study(rows, pairs: Path, fitter: str = "current") -> None:
+    """The camera's 'down' from the ground below the base against the truth's, in degrees."""
+    errs, refused = [], 0
+    for row in rows:
+        truth = json.loads((pairs / row["tree"] / "truth.json").read_text())
+        _, (cx, cy, f) = true_plane(row, truth)
+        dense = row["dense"]
+        g = gc.find_ground_contact(dense, row["box_v"], row["stem_x_v"], row["stem_disp"])
+        base_y = row["box_v"][3] if g.y_px is None else g.y_px
+        band = gc.STEM_BAND * (row["box_v"][2] - row["box_v"][0])
+        if fitter == "current":
+            pos = gc.posture_from_ground(dense, base_y, row["stem_x_v"], band, f, cx, cy, B_MM)
+            down = pos.down
+        else:
+            x, y, v = _cells(dense, (dense.origin_px[0], base_y, 1e9, 1e9),
+                             (row["stem_x_v"] - band, row["stem_x_v"] + band))
+            plane = ransac_plane(x, y, v, (B_MM / 2500 * math.cos(math.radians(35)), B_MM / 300), float(fitter))
+            down = None
+            if plane is not None:
+                a_, b_, c_ = plane
+                vec = np.array([a_, b_, (a_ * cx + b_ * cy + c_) / f])
+                down = vec / np.linalg.norm(vec)
+        if down is None:
+            refused += 1
+            continue
+        t = row["down"] / np.linalg.norm(row["down"])
+        errs.append(math.degrees(math.acos(min(1.0, abs(float(np.dot(down, t)))))))
+    e = np.array(errs)
+    print(f"posture {fitter:8s} n {len(e)} refused {refused}: angle to the truth's down median {np.median(e):.2f} deg, "
+          f"90th {np.percentile(e, 90):.2f}, max {e.max():.2f}")
