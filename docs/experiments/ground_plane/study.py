@@ -85,8 +85,12 @@ def main():
     p.add_argument("capture", type=Path)
     p.add_argument("pairs", type=Path)
     p.add_argument("--variant", action="append")
+    p.add_argument("--posture", action="append", metavar="current|TOL_PX",
+                   help="also the posture below the base: the shipped fit, or RANSAC at this tolerance")
     a = p.parse_args()
     rows = pickle.loads(a.capture.read_bytes())
+    for fitter in a.posture or []:
+        posture_study(rows, a.pairs, fitter)
     for name in a.variant or ["current"]:
         fit = VARIANTS[name]
         b_err, base_err, refused = [], [], 0
@@ -112,9 +116,6 @@ def main():
               f"median {np.median(base_err):+5.1f} median|.| {np.median(np.abs(base_err)):4.1f} "
               f"90th {np.percentile(np.abs(base_err), 90):4.1f}")
 
-
-if __name__ == "__main__":
-    main()
 
 
 def posture_study(rows, pairs: Path, fitter: str = "current") -> None:
@@ -147,3 +148,7 @@ def posture_study(rows, pairs: Path, fitter: str = "current") -> None:
     e = np.array(errs)
     print(f"posture {fitter:8s} n {len(e)} refused {refused}: angle to the truth's down median {np.median(e):.2f} deg, "
           f"90th {np.percentile(e, 90):.2f}, max {e.max():.2f}")
+
+
+if __name__ == "__main__":
+    main()
