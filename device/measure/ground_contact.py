@@ -44,16 +44,22 @@ class GroundContact:
     cells: int = 0
 
 
-def _trimmed_plane(dense: DenseDisparity, region_px: tuple[float, float, float, float], leave_out_x: tuple[float, float]
-                   ) -> tuple[tuple[float, float, float] | None, float | None, int]:
-    """d = a x + b y + c fitted to the finite cells of a region (columns inside leave_out_x excluded), with
-    the outliers trimmed in three rounds; (None, None, n) when too few cells remain."""
+def ground_cells(dense: DenseDisparity, region_px: tuple[float, float, float, float],
+                 leave_out_x: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x, y (virtual px) and disparity of the finite cells of a region, the columns inside leave_out_x left out."""
     rows, cols = dense.cells(region_px)
     d = dense.disparity_px[rows, cols]
     ys = np.broadcast_to(dense.origin_px[1] + dense.step * np.arange(rows.start, rows.stop)[:, None], d.shape)
     xs = np.broadcast_to(dense.origin_px[0] + dense.step * np.arange(cols.start, cols.stop)[None, :], d.shape)
     keep = np.isfinite(d) & ((xs < leave_out_x[0]) | (xs > leave_out_x[1]))
-    x, y, v = xs[keep], ys[keep], d[keep]
+    return xs[keep], ys[keep], d[keep]
+
+
+def _trimmed_plane(dense: DenseDisparity, region_px: tuple[float, float, float, float], leave_out_x: tuple[float, float]
+                   ) -> tuple[tuple[float, float, float] | None, float | None, int]:
+    """d = a x + b y + c fitted to the finite cells of a region (columns inside leave_out_x excluded), with
+    the outliers trimmed in three rounds; (None, None, n) when too few cells remain."""
+    x, y, v = ground_cells(dense, region_px, leave_out_x)
     if v.size < MIN_CELLS:
         return None, None, int(v.size)
     a = np.column_stack([x, y, np.ones_like(x)])

@@ -35,12 +35,8 @@ def fit_current(row):
 
 
 def _cells(dense, region_px, leave_out_x):
-    rows, cols = dense.cells(region_px)
-    d = dense.disparity_px[rows, cols]
-    ys = np.broadcast_to(dense.origin_px[1] + dense.step * np.arange(rows.start, rows.stop)[:, None], d.shape)
-    xs = np.broadcast_to(dense.origin_px[0] + dense.step * np.arange(cols.start, cols.stop)[None, :], d.shape)
-    keep = np.isfinite(d) & ((xs < leave_out_x[0]) | (xs > leave_out_x[1]))
-    return xs[keep].astype(float), ys[keep].astype(float), d[keep].astype(float)
+    x, y, v = gc.ground_cells(dense, region_px, leave_out_x)
+    return x.astype(float), y.astype(float), v.astype(float)
 
 
 def ransac_plane(x, y, v, b_range, tol_px=0.5, n_hyp=300, seed=0, max_roll_deg=35.0):
