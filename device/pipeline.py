@@ -15,7 +15,7 @@ import numpy as np
 
 from applepheno.device.capture.pair import RecordedPair, load_images, read_pair
 from applepheno.device.geometry import Intrinsics
-from applepheno.device.measure.centre_stem import recentre_target, tree_from_stem
+from applepheno.device.measure.centre_stem import one_stem, recentre_target, tree_from_stem
 from applepheno.device.measure.fruit_outline import trace_fruit
 from applepheno.device.measure.ground_contact import STEM_BAND, GroundPosture, find_ground_contact, posture_from_ground
 from applepheno.device.measure.phenotypes import (
@@ -31,7 +31,12 @@ from applepheno.device.measure.phenotypes import (
 )
 from applepheno.device.measure.plausibility import is_implausible
 from applepheno.device.measure.refine import stem_width
-from applepheno.device.measure.stem_from_depth import add_stem_from_depth, check_stem_depth, flag_unconfirmed
+from applepheno.device.measure.stem_from_depth import (
+    add_stem_from_depth,
+    check_stem_depth,
+    depth_for_unmatched_stem,
+    flag_unconfirmed,
+)
 from applepheno.device.measure.target import AGREE_RANGE, TargetDepth, parts_at_target_depth
 from applepheno.device.measure.tree_top import find_tree_top
 from applepheno.device.stereo.dense import DenseDisparity, dense_disparity
@@ -70,6 +75,14 @@ class PipelineOptions:
     # the stem's matched depth must agree with the dense map's (and rest on 3 matches), else its tree values are
     # flagged unconfirmed:stem-depth (measure/stem_from_depth.py)
     stem_check: bool = True
+    # a tree has one stem: the target's trunk and graft boxes in other columns than the centre stem's are
+    # a neighbour's and are dropped (measure/centre_stem.py, one_stem)
+    one_stem: bool = True
+    # the target's stem boxes stand but none was matched: they take the dense map's depth of their column,
+    # flagged fallback:stem-depth-from-map (measure/stem_from_depth.py)
+    map_depth_for_stem: bool = True
+    # with no whole-tree box, the stem check reads the map in a box laid on the centre stem
+    check_without_tree_box: bool = True
 
 
 @dataclass
@@ -95,6 +108,8 @@ class TreeResult:
     centre_stem: dict | None = None  # what recentre_target did, None when the box already held the stem
     stem_from_depth: dict | None = None  # the stem found in the dense map, None when the detector's stood
     stem_check: dict | None = None  # the detector's stem depth against the dense map's (check_stem_depth)
+    other_stems: dict | None = None  # stem parts of the target's box in another column (one_stem), dropped
+    stem_map_depth: dict | None = None  # the dense map's depth given to unmatched stem boxes, when it was tried
 
     def as_dict(self) -> dict:
         return {
@@ -111,6 +126,8 @@ class TreeResult:
             "centre_stem": self.centre_stem,
             "stem_from_depth": self.stem_from_depth,
             "stem_check": self.stem_check,
+            "other_stems": self.other_stems,
+            "stem_map_depth": self.stem_map_depth,
             "phenotypes": self.phenotypes.as_dict(),
             "detections": [
                 {
@@ -174,11 +191,11 @@ def pair_consistency(detected: list[Detected], max_cross_mad_px: float = 1.5,
     return frac >= min_ok_fraction and (len(ok) < 3 or mad <= max_cross_mad_px), why
 
 
-def _probe_width(gray, probe: StemProbe, cam) -> float | None:
+def _probe_width(image: np.ndarray, probe: StemProbe, cam) -> float | None:
     """Read one probe in the virtual main image; the width comes back in main-photo px."""
     (x, y), = cam.from_main_px([[probe.x_px, probe.y_px]])
     s = cam.main_scale
-    r = stem_width(gray, x, y, probe.expected_width_px * s, probe.band_px * s, probe.lean_deg, probe.lean_sign)
+    r = stem_width(image, x, y, probe.expected_width_px * s, probe.band_px * s, probe.lean_deg, probe.lean_sign)
     if not r.ok:
         return None
     # An edge pair far from what the boxes say is a branch, a leaf or the ground, not the stem.
@@ -193,8 +210,13 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
     trunk_probe, graft_probes = stem_probes(objects, main_cam, opts)
     if not opts.edges or (trunk_probe is None and not graft_probes):
         return StemEdges(None, trunk_probe, None, None)
+    if opts.edge_colour not in ("grey", "trunk", "both"):
+        raise ValueError(f"edge_colour {opts.edge_colour!r}: expected grey, trunk or both")
     gray = cv2.cvtColor(vp.main, cv2.COLOR_BGR2GRAY) if vp.main.ndim == 3 else vp.main
-    widths = np.array([np.nan if w is None else w for w in (_probe_width(gray, p, vp.camera) for p in graft_probes)])
+    graft_image = vp.main if opts.edge_colour == "both" else gray
+    trunk_image = gray if opts.edge_colour == "grey" else vp.main
+    widths = np.array([np.nan if w is None else w
+                       for w in (_probe_width(graft_image, p, vp.camera) for p in graft_probes)])
     graft_w, graft_probe = None, None
     if len(widths):
         # Median of three neighbours, so one stray edge pair (a weed, the rootstock's clutter) makes no
@@ -214,7 +236,7 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
                 centre = graft_probes[len(graft_probes) // 2]
                 trunk_probe = replace(trunk_probe, x_px=trunk_probe.x_px + graft_probe.x_px - centre.x_px,
                                       y_px=trunk_probe.y_px + graft_probe.y_px - centre.y_px)
-    trunk_w = _probe_width(gray, trunk_probe, vp.camera) if trunk_probe else None
+    trunk_w = _probe_width(trunk_image, trunk_probe, vp.camera) if trunk_probe else None
     return StemEdges(trunk_w, trunk_probe, graft_w, graft_probe)
 
 
@@ -267,14 +289,21 @@ def _rescale_ultrawide(pair: RecordedPair, uw_dec: Intrinsics, scale: float) -> 
 
 
 def dense_around_target(objects: list[ObjectDepth], vp: VirtualPair, main_cam: Intrinsics,
-                        disparity_range: tuple[float, float], offset_px: float
+                        disparity_range: tuple[float, float], offset_px: float, on_laid_box: bool = False
                         ) -> tuple[ObjectDepth | None, DenseDisparity | None]:
-    """The target's whole-tree box and the dense map around it (None, None without a whole-tree box)."""
+    """The target's whole-tree box and the dense map around it (None, None without a whole-tree box).
+
+    `on_laid_box`: with no whole-tree box, the map is still made around one laid on the centre stem (for the
+    stem check alone), and the tree comes back None."""
     tree = next((o for o in select_target(objects, main_cam) if o.cls_name == "whole_tree"), None)
-    if tree is None:
+    box = None if tree is None else tree.box
+    if tree is None and on_laid_box:
+        laid, _ = tree_from_stem(objects, main_cam)
+        box = next((o.box for o in laid if o.cls_name == "whole_tree"), None)
+    if box is None:
         return None, None
     cam = vp.camera
-    x1, y1, x2, y2 = (v * cam.main_scale for v in tree.box)
+    x1, y1, x2, y2 = (v * cam.main_scale for v in box)
     # room beside the tree for SGBM's search along the baseline, and below it for the ground at its foot
     pad = 0.3 * (x2 - x1)
     # a map cell of about 1/740 of the focal: a 64 MP pair's working focal takes 4 px cells, a 16 MP one 2
@@ -414,14 +443,22 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
         objects, recentred = recentre_target(objects, pair.main.intrinsics)
         if recentred is None and opts.measure.tree_top == "stereo":
             objects, recentred = lay_tree_on_stem(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px)
+    other_stems = None
+    if opts.one_stem:
+        objects, other_stems = one_stem(objects, pair.main.intrinsics)
     target, dense = None, None
     if opts.target_agree_range is not None or opts.measure.tree_base == "stereo":
-        tree, dense = dense_around_target(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px)
+        tree, dense = dense_around_target(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px,
+                                          opts.stem_check and opts.check_without_tree_box)
         if opts.target_agree_range is not None:
             objects, target = parts_at_target_depth(objects, tree, dense, cam.main_scale, opts.target_agree_range)
     canopy_mm = None if target is None or target.unconfirmed else target.depth_mm
-    stem_check = check_stem_depth(objects, dense, cam.main_scale, pair.main.intrinsics, canopy_mm) \
-        if opts.stem_check else None
+    stem_check = check_stem_depth(objects, dense, cam.main_scale, pair.main.intrinsics, canopy_mm,
+                                  opts.check_without_tree_box) if opts.stem_check else None
+    stem_map_depth = None
+    if opts.map_depth_for_stem:
+        objects, stem_map_depth = depth_for_unmatched_stem(objects, dense, cam.main_scale, pair.main.intrinsics,
+                                                           canopy_mm)
     stem_found = None
     if opts.stem_from_depth:
         objects, stem_found = add_stem_from_depth(objects, dense, cam.main_scale, cam.focal_px, cam.to_main_px,
@@ -501,10 +538,13 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
         why = "the detected box missed it" if "detected_box_px" in recentred else "none was detected"
         x = recentred["centre_stem"]["x_px"]
         flags.append(f"whole-tree box on the stem nearest the centre (x {x:.0f} px): {why}")
+    if other_stems is not None:
+        flags.append(f"{len(other_stems['dropped'])} stem part(s) dropped: another column than the centre "
+                     f"stem's (x {other_stems['kept']['x_px']:.0f} px)")
     if unconfirmed:
         flags.append(f"stem depth unconfirmed: {unconfirmed}")
     if stem_found is not None and stem_found["found"]:
         flags.append("tree depth and base from the stem the pair's dense map found: no trunk or graft box of the "
                      "target (its width is not read)")
     return TreeResult(str(pair_path), pair, phen, detected, timings, virtual, rect, flags, target, recentred,
-                      stem_found, stem_check)
+                      stem_found, stem_check, other_stems, stem_map_depth)

@@ -10,10 +10,11 @@ from applepheno.device.measure.centre_stem import (
     TREE_FROM_STEM,
     centre_stem,
     find_stems,
+    one_stem,
     recentre_target,
     tree_from_stem,
 )
-from applepheno.device.measure.phenotypes import ObjectDepth, select_target
+from applepheno.device.measure.phenotypes import ObjectDepth, _lean, select_target
 
 CAM = Intrinsics(3000.0, 1736.0, 2312.0, 3472, 4624)
 
@@ -118,3 +119,24 @@ def test_a_height_on_a_laid_box_is_flagged():
     kept, _ = tree_from_stem(objs, CAM)
     # Mutation caught: the height of a box the detector never drew going out `measured`.
     assert measure_tree(kept, CAM).tree_height.flag == "fallback:tree-from-stem"
+
+
+def test_a_neighbours_stem_in_a_wide_tree_box_is_dropped():
+    # A wide whole-tree box holds the target's stem at the centre and a neighbour's, at the same depth, to
+    # its left. Mixed in, the two lowest trunk boxes are side by side and the lean comes out horizontal.
+    # Mutation caught: keeping every column of the box, or keeping the column with the most parts.
+    objs = (stem(0, 560, [4200, 4250, 4300, 4180]) + stem(10, 1740, [4300, None]) + [tree(20, 300, 3200, 0.6)])
+    trunks = [o for o in select_target(objs, CAM) if o.cls_name == "trunk"]
+    assert _lean(trunks)[0] > 80
+    kept, detail = one_stem(objs, CAM)
+    trunks = [o for o in select_target(kept, CAM) if o.cls_name == "trunk"]
+    assert {o.index for o in trunks} == {10, 11}
+    assert _lean(trunks)[0] < 1
+    assert {d["index"] for d in detail["dropped"]} == {0, 1, 2, 3} and round(detail["kept"]["x_px"]) == 1740
+    assert any(o.index == 20 for o in kept)  # the tree box stays
+
+
+def test_one_column_drops_nothing():
+    objs = stem(0, 1740, [4200, 4250, 4300]) + [tree(20, 300, 3200, 0.6)]
+    kept, detail = one_stem(objs, CAM)
+    assert detail is None and len(kept) == len(objs)

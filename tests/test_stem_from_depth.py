@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 
 from applepheno.device.geometry import Intrinsics
-from applepheno.device.measure.phenotypes import STEM_FROM_DEPTH, ObjectDepth, measure_tree
+from applepheno.device.measure.phenotypes import MAP_DEPTH, STEM_FROM_DEPTH, ObjectDepth, measure_tree
 from applepheno.device.measure.stem_from_depth import (
     READ_FROM_MM,
     READ_TO_MM,
     UNCONFIRMED,
     add_stem_from_depth,
     check_stem_depth,
+    depth_for_unmatched_stem,
     find_stem_in_map,
     flag_unconfirmed,
     stand_in_trunk_box,
@@ -144,3 +145,38 @@ def test_an_unconfirmed_stem_depth_flags_the_trees_measured_values_only():
                                                          "ratio": 1.1, "matched_parts": 4}) is None
     assert stem_depth_unconfirmed({"ratio": 1.12, "stem_median_mm": 3920.0, "dense_depth_mm": 3500.0,
                                    "matched_parts": 4}) is not None
+
+
+def test_unmatched_stem_boxes_take_the_maps_depth_flagged():
+    # The detector's stem boxes stand, but none of them was matched: without the map the tree's depth is its
+    # fruit's median (the crown's front, 3.0 m, against the stem's 3.5 m).
+    # Mutation caught: leaving the boxes without a depth, or calling the map's depth "measured".
+    cam = Intrinsics(F, 600.0, 850.0, 1200, 1700)
+    tree = ObjectDepth(0, "whole_tree", BOX, 0.2, None)
+    fruit = ObjectDepth(1, "fruit", (600.0, 400.0, 630.0, 430.0), 0.9, CANOPY_MM)
+    objects = [tree, fruit, *stem_boxes([None, None, None])]
+    assert measure_tree(objects, cam).tree_depth_source == "fallback:median-of-fruit"
+    given, detail = depth_for_unmatched_stem(objects, orchard_map(), 1.0, cam, CANOPY_MM)
+    assert detail["found"] and detail["parts"] == [10, 11, 12]
+    assert all(o.match_reason == MAP_DEPTH for o in given if o.cls_name == "trunk")
+    ph = measure_tree(given, cam)
+    assert ph.tree_depth_mm == pytest.approx(STEM_MM, rel=0.02)
+    assert ph.trunk_diameter.value_mm is not None  # the boxes' widths are still read
+    assert ph.trunk_diameter.flag.startswith(f"fallback:{MAP_DEPTH}")
+    assert ph.tree_height.flag != "measured" or ph.tree_height.value_mm is None
+    # one matched box is enough to leave the stem as it is; so is a stem the map does not show
+    mixed = [tree, fruit, *stem_boxes([3500, None, None])]
+    assert depth_for_unmatched_stem(mixed, orchard_map(), 1.0, cam, CANOPY_MM) == (mixed, None)
+    away = [tree, fruit, *stem_boxes([None, None], x=300.0)]
+    kept, why = depth_for_unmatched_stem(away, orchard_map(), 1.0, cam, CANOPY_MM)
+    assert kept == away and not why["found"]
+
+
+def test_a_stem_without_a_tree_box_is_checked_in_a_box_laid_on_it():
+    # No whole-tree box was detected: the stem check reads the map in a box laid on the centre stem.
+    # Mutation caught: skipping the check without a tree box (the stem 25 % too far went out "measured").
+    cam = Intrinsics(F, 600.0, 850.0, 1200, 1700)
+    far = stem_boxes([4380, 4400, 4350])
+    check = check_stem_depth(far, orchard_map(), 1.0, cam)
+    assert check is not None and "x the dense map's depth" in stem_depth_unconfirmed(check)
+    assert check_stem_depth(far, orchard_map(), 1.0, cam, check_without_tree_box=False) is None

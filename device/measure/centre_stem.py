@@ -109,6 +109,31 @@ def recentre_target(objects: list[ObjectDepth], cam: Intrinsics, span: float = C
     return kept, detail
 
 
+def one_stem(objects: list[ObjectDepth], cam: Intrinsics, span: float = CENTRE_SPAN,
+             near_row: float = NEAR_ROW) -> tuple[list[ObjectDepth], dict | None]:
+    """A tree has one stem: trunk and graft boxes of the target that stand in another column are dropped.
+
+    A whole-tree box drawn wide holds the neighbours' stems of the same row, at the same depth, which the
+    depth check cannot tell apart. Mixed in, they turn the lean (fitted through the two lowest trunk boxes)
+    towards the horizontal and pull the stem's median depth: on two random-look tuning trees the lean came
+    out 88-90 degrees and every stem width followed it. The column kept is the centre stem's (the photo is
+    centred on its tree). Returns the objects without the others' parts, and what was dropped (None:
+    nothing was).
+    """
+    target = select_target(objects, cam)
+    stems = find_stems(target)
+    if len(stems) < 2:
+        return objects, None
+    keep = centre_stem(stems, cam, span, near_row)
+    if keep is None:
+        return objects, None
+    by_index = {o.index: o for o in target}
+    dropped = [{"index": i, "class": by_index[i].cls_name, "x_px": round(s.x_px, 1)}
+               for s in stems if s is not keep for i in s.parts]
+    gone = {d["index"] for d in dropped}
+    return [o for o in objects if o.index not in gone], {"kept": keep.as_dict(), "dropped": dropped}
+
+
 def tree_from_stem(objects: list[ObjectDepth], cam: Intrinsics, span: float = CENTRE_SPAN,
                    near_row: float = NEAR_ROW) -> tuple[list[ObjectDepth], dict | None]:
     """No whole-tree box at all: one laid on the centre stem, so the tree still gets a top and a base.

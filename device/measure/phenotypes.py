@@ -36,6 +36,7 @@ MEASURED = "measured"
 MISSING = "missing"
 STEM_FROM_DEPTH = "stem-from-depth"  # match_reason of a trunk box the pair found (measure/stem_from_depth.py)
 TREE_FROM_STEM = "tree-from-stem"  # match_reason of a whole-tree box laid on the centre stem (measure/centre_stem.py)
+MAP_DEPTH = "stem-depth-from-map"  # match_reason of a stem box given the dense map's depth (stem_from_depth.py)
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,10 @@ class MeasureOptions:
     stem_depth: bool = True  # trunk and graft at the median depth of all stem matches (not one box's own)
     trunk_height_mm: float = 100.0  # where the trunk diameter is read: this far above the graft (section 2.1)
     edges: bool = True  # read the trunk's width from its silhouette edges when the pipeline provides them
+    # Where the edges are sought in colour (measure/refine.py) rather than grey: "trunk", "both" or "grey".
+    # In colour the union's scan finds the rootstock's edges below the bulge more often, and "narrower" then
+    # takes them: 6.1 -> 9.4 % ground MAPE on the default tuning trees, so the union stays grey.
+    edge_colour: str = "trunk"
     # The union's width: "box" (the detection box's width), "edges" (the widest silhouette row of a scan down
     # the box) or "narrower" of the two. Both err wide with a detector (box slack; clutter beside the stem),
     # so the narrower one is the better reading: on 30 tuning trees 9.2 % MAPE against 12.4 (box), 16.4 (edges).
@@ -226,6 +231,10 @@ def stem_depth(objects: list[ObjectDepth]) -> tuple[float | None, str | None]:
     stem = [o for o in objects if o.cls_name in ("trunk", "graft") and o.depth_mm is not None]
     if not stem:
         return None, None
+    if all(o.match_reason == MAP_DEPTH for o in stem):
+        # no box of the stem was matched: the dense map's depth of its column (measure/stem_from_depth.py)
+        return float(np.median([o.depth_mm for o in stem])), f"fallback:{MAP_DEPTH} (" + ",".join(
+            f"{o.cls_name}#{o.index}" for o in stem) + ")"
     return float(np.median([o.depth_mm for o in stem])), "stem median (" + ",".join(
         f"{STEM_FROM_DEPTH if o.match_reason == STEM_FROM_DEPTH else o.cls_name}#{o.index}" for o in stem) + ")"
 

@@ -4,6 +4,11 @@ A detector box is a few px too wide or narrow, and a trunk is only ~6 px wide in
 input: box widths alone would cost tens of percent of diameter. The stem's two silhouette edges are
 strong and straight, so averaging the across-trunk intensity profile over a band of rows (aligned with
 the trunk's lean) and locating the two edges at sub-pixel precision gives the width far better.
+
+In colour, the profile is each pixel's colour projected on the line from the background's mean colour to
+the stem's: brown bark against green grass can have the same brightness, and grey threw that contrast
+away. On the tuning pairs this took the trunk's edge reading from 9.4-9.8 % to 5.5-5.6 % error in px
+(docs/experiments.md, "Stem edges in colour").
 """
 
 from __future__ import annotations
@@ -33,16 +38,28 @@ def _subpixel_peak(g: np.ndarray, i: int) -> float:
     return float(i)
 
 
-def stem_width(gray: np.ndarray, center_x_px: float, center_y_px: float, expected_width_px: float,
+def _stem_contrast(profile: np.ndarray, xs: np.ndarray, expected_width_px: float, half_span: float) -> np.ndarray:
+    """A colour profile (n, 3) as one number per position: the projection on background -> stem colour."""
+    core = profile[np.abs(xs) <= 0.2 * expected_width_px].mean(axis=0)
+    outer = profile[np.abs(xs) >= half_span - 0.15 * expected_width_px - 3].mean(axis=0)
+    axis = core - outer
+    norm = float(np.linalg.norm(axis))
+    # no colour difference at all: fall back to the luma weights (BGR)
+    axis = axis / norm if norm > 1e-6 else np.array([0.114, 0.587, 0.299])
+    return profile @ axis
+
+
+def stem_width(image: np.ndarray, center_x_px: float, center_y_px: float, expected_width_px: float,
                band_height_px: float, lean_deg: float = 0.0, lean_sign: float = 1.0,
                search_factor: float = 1.8, min_contrast: float = 3.0) -> EdgeWidth:
     """Width of a near-vertical stem at row `center_y_px` from its two silhouette edges.
 
     The band of rows is sheared by the lean so the stem stands straight in it; rows are averaged into one
     profile across the stem, and the edges are the strongest rising and falling gradients on either side
-    of the centre, refined by a parabola. `lean_sign` is +1 when the stem's top leans to +x.
+    of the centre, refined by a parabola. `lean_sign` is +1 when the stem's top leans to +x. `image` is grey
+    (H, W) or BGR (H, W, 3).
     """
-    h, w = gray.shape[:2]
+    h, w = image.shape[:2]
     half_span = search_factor * expected_width_px / 2 + 3
     t = math.tan(math.radians(lean_deg)) * lean_sign
     y0 = int(round(center_y_px - band_height_px / 2))
@@ -58,8 +75,11 @@ def stem_width(gray: np.ndarray, center_x_px: float, center_y_px: float, expecte
     map_y = np.repeat(ys[:, None], len(xs), axis=1).astype(np.float32)
     if map_x.min() < 0 or map_x.max() > w - 1:
         return EdgeWidth(None, None, False, "stem too close to the image edge")
-    strip = cv2.remap(gray.astype(np.float32), map_x, map_y, cv2.INTER_LINEAR)
-    profile = cv2.GaussianBlur(strip.mean(axis=0, keepdims=True), (0, 0), 0.8).ravel()
+    strip = cv2.remap(image.astype(np.float32), map_x, map_y, cv2.INTER_LINEAR)
+    profile = strip.mean(axis=0)
+    if profile.ndim == 2:
+        profile = _stem_contrast(profile, xs, expected_width_px, half_span)
+    profile = cv2.GaussianBlur(profile[None, :].astype(np.float32), (0, 0), 0.8).ravel()
     grad = np.gradient(profile)
     c = len(xs) // 2
     # Edges must lie at least a quarter of the expected width from the centre on each side.

@@ -14,7 +14,9 @@ the stem, and silhouette edges sought without a detector's box erred by 25-58 % 
 (docs/experiments.md, "The stem without the detector"), so the trunk stays missing, with the reason.
 
 The same band at the detector's stem column checks the detector's stem depth (check_stem_depth); a depth
-the map does not confirm flags the tree's values `unconfirmed:stem-depth` (flag_unconfirmed).
+the map does not confirm flags the tree's values `unconfirmed:stem-depth` (flag_unconfirmed). Where the
+detector's stem boxes stand but none of them was matched, the band gives them its depth
+(depth_for_unmatched_stem), flagged `fallback:stem-depth-from-map`: their widths are still read.
 """
 
 from __future__ import annotations
@@ -23,8 +25,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from applepheno.device.measure.centre_stem import tree_from_stem
 from applepheno.device.measure.ground_contact import LOWER_FROM, find_ground_contact, fit_ground_plane
-from applepheno.device.measure.phenotypes import MEASURED, STEM_FROM_DEPTH, ObjectDepth, select_target
+from applepheno.device.measure.phenotypes import (
+    MAP_DEPTH,
+    MEASURED,
+    STEM_FROM_DEPTH,
+    ObjectDepth,
+    select_target,
+)
 from applepheno.device.measure.target import canopy_depth_mm
 from applepheno.device.stereo.dense import DenseDisparity
 
@@ -175,12 +184,47 @@ def add_stem_from_depth(objects: list[ObjectDepth], dense: DenseDisparity | None
                                "trunk_box_main_px": [round(float(v), 1) for v in trunk.box]}
 
 
-def check_stem_depth(objects: list[ObjectDepth], dense: DenseDisparity | None, main_scale: float, main_cam,
-                     canopy_mm: float | None = None) -> dict | None:
-    """The detector's stem depth (the median of its trunk and graft matches) against the dense map's depth of
-    the upright band at the lowest stem box's column; None without a detector stem or a map."""
+def depth_for_unmatched_stem(objects: list[ObjectDepth], dense: DenseDisparity | None, main_scale: float,
+                             main_cam, canopy_mm: float | None = None) -> tuple[list[ObjectDepth], dict | None]:
+    """The target's trunk and graft boxes with the dense map's depth of their column, when none of them was
+    matched; and what was done (None: nothing to do). Without it the tree fell back to its fruit's median
+    depth, 22 % off on the random-look tuning tree where this arises."""
     target = select_target(objects, main_cam)
     tree = next((o for o in target if o.cls_name == "whole_tree"), None)
+    parts = [o for o in target if o.cls_name in ("trunk", "graft") and o.match_reason != STEM_FROM_DEPTH]
+    if dense is None or tree is None or not parts or any(o.depth_mm is not None for o in parts):
+        return objects, None
+    box_v, canopy_mm = _box_and_canopy(tree, dense, main_scale, canopy_mm)
+    if canopy_mm is None:
+        return objects, {"found": False, "reason": "no canopy depth in the dense map"}
+    low = max(parts, key=lambda o: o.box[3])
+    x_v = low.center[0] * main_scale
+    stem, why = find_stem_in_map(dense, box_v, canopy_mm, x_v, with_base=False)
+    if stem is None:
+        return objects, {"found": False, "reason": why}
+    # the band must be the boxes' own stem, not the next upright thing of the row
+    if abs(stem.x_px - x_v) > max(low.width * main_scale, stem.width_px):
+        return objects, {"found": False, "reason": f"the nearest upright band stands {abs(stem.x_px - x_v):.0f} px "
+                                                   "from the stem boxes"}
+    ids = {o.index for o in parts}
+    given = [replace(o, depth_mm=stem.depth_mm, match_reason=MAP_DEPTH) if o.index in ids else o for o in objects]
+    return given, {"found": True, "stem": stem.as_dict(), "parts": sorted(ids)}
+
+
+def check_stem_depth(objects: list[ObjectDepth], dense: DenseDisparity | None, main_scale: float, main_cam,
+                     canopy_mm: float | None = None, check_without_tree_box: bool = True) -> dict | None:
+    """The detector's stem depth (the median of its trunk and graft matches) against the dense map's depth of
+    the upright band at the lowest stem box's column; None without a detector stem or a map.
+
+    Without a whole-tree box the map is read in one laid on the centre stem (centre_stem.tree_from_stem):
+    such a stem's depth was otherwise never checked (a random-look tuning tree went out `measured` with its
+    stem 19 % too far)."""
+    target = select_target(objects, main_cam)
+    tree = next((o for o in target if o.cls_name == "whole_tree"), None)
+    if tree is None and check_without_tree_box:
+        laid, _ = tree_from_stem(objects, main_cam)
+        tree = next((o for o in laid if o.cls_name == "whole_tree"), None)
+        target = select_target(laid, main_cam)
     parts = [o for o in target if o.cls_name in ("trunk", "graft") and o.match_reason != STEM_FROM_DEPTH]
     matched = [o for o in parts if o.depth_mm is not None]
     if dense is None or tree is None or not matched:

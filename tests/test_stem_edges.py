@@ -1,0 +1,55 @@
+"""Stem widths from silhouette edges (device/measure/refine.py).
+
+Each test names the mutation of the rule that makes it fail.
+"""
+
+import cv2
+import numpy as np
+
+from applepheno.device.measure.refine import stem_width
+
+BARK_BGR = (40.0, 80.0, 130.0)  # brown
+GRASS_BGR = (40.0, 108.5, 74.0)  # green of the same luma: 0.114 B + 0.587 G + 0.299 R
+
+
+def stem_scene(width_px: float, noise: float = 4.0, seed: int = 0) -> np.ndarray:
+    """A vertical stem of `width_px` centred on column 200 (px centres at whole numbers, as in OpenCV) on
+    grass, anti-aliased, with sensor noise."""
+    rng = np.random.default_rng(seed)
+    xs = np.arange(400, dtype=np.float64)
+    cover = np.clip(width_px / 2 + 0.5 - np.abs(xs - 200.0), 0.0, 1.0)  # the share of each px the stem covers
+    img = np.empty((300, 400, 3))
+    for c in range(3):
+        img[:, :, c] = GRASS_BGR[c] + cover[None, :] * (BARK_BGR[c] - GRASS_BGR[c])
+    img += rng.normal(0.0, noise, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def test_bark_and_grass_of_one_brightness_are_told_apart_in_colour():
+    # Mutation caught: reading the edges in grey (the profile's luma), as before the colour projection.
+    img = stem_scene(37.0)
+    gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    lum_bark = 0.114 * BARK_BGR[0] + 0.587 * BARK_BGR[1] + 0.299 * BARK_BGR[2]
+    lum_grass = 0.114 * GRASS_BGR[0] + 0.587 * GRASS_BGR[1] + 0.299 * GRASS_BGR[2]
+    assert abs(lum_bark - lum_grass) < 0.5
+    g = stem_width(gray, 200.0, 150, 45.0, 40.0)
+    assert not g.ok or abs(g.width_px - 37.0) > 3.0  # grey sees noise only: no reading, or a wrong one
+    r = stem_width(img, 200.0, 150, 45.0, 40.0)
+    assert r.ok and abs(r.width_px - 37.0) < 0.6
+    assert abs(r.center_x_px - 200.0) < 0.5
+
+
+def test_the_colour_reading_is_sub_pixel_over_widths():
+    # Mutation caught: the projection on a fixed axis (or none) in place of the stem's own colour contrast,
+    # and a whole-px edge (no parabola refinement).
+    for w in (12.3, 24.6, 61.5):
+        r = stem_width(stem_scene(w, seed=int(w)), 200.0, 150, 1.3 * w, 40.0)
+        assert r.ok and abs(r.width_px - w) < 0.35, (w, r)
+
+
+def test_grey_images_still_read():
+    # The grey path stays for callers without colour: a dark stem on a lighter background.
+    img = np.full((300, 400), 150, np.uint8)
+    img[:, 180:221] = 60
+    r = stem_width(img, 200.0, 150, 50.0, 40.0)
+    assert r.ok and abs(r.width_px - 41.0) < 0.6
