@@ -157,6 +157,7 @@ def worker_tools(settings: BatchSettings):
                            self_calibrate=settings.self_calibrate,
                            target_agree_range=AGREE_RANGE if settings.depth_check else None,
                            ground_posture=settings.ground_posture, centre_stem=settings.centre_stem,
+                           one_stem=settings.centre_stem,
                            measure=MeasureOptions(trunk_method=settings.trunk_method, tree_depth=settings.tree_depth,
                                                   graft_width=settings.graft_width, tree_top=settings.tree_top,
                                                   tree_base=settings.tree_base, fruit_size=settings.fruit_size))

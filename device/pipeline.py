@@ -210,11 +210,11 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
     trunk_probe, graft_probes = stem_probes(objects, main_cam, opts)
     if not opts.edges or (trunk_probe is None and not graft_probes):
         return StemEdges(None, trunk_probe, None, None)
-    if opts.edge_colour not in ("grey", "trunk", "both"):
-        raise ValueError(f"edge_colour {opts.edge_colour!r}: expected grey, trunk or both")
+    if opts.edge_colour not in ("grey", "fallback", "trunk", "both"):
+        raise ValueError(f"edge_colour {opts.edge_colour!r}: expected grey, fallback, trunk or both")
     gray = cv2.cvtColor(vp.main, cv2.COLOR_BGR2GRAY) if vp.main.ndim == 3 else vp.main
     graft_image = vp.main if opts.edge_colour == "both" else gray
-    trunk_image = gray if opts.edge_colour == "grey" else vp.main
+    trunk_image = vp.main if opts.edge_colour in ("trunk", "both") else gray
     widths = np.array([np.nan if w is None else w
                        for w in (_probe_width(graft_image, p, vp.camera) for p in graft_probes)])
     graft_w, graft_probe = None, None
@@ -237,6 +237,8 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
                 trunk_probe = replace(trunk_probe, x_px=trunk_probe.x_px + graft_probe.x_px - centre.x_px,
                                       y_px=trunk_probe.y_px + graft_probe.y_px - centre.y_px)
     trunk_w = _probe_width(trunk_image, trunk_probe, vp.camera) if trunk_probe else None
+    if trunk_w is None and trunk_probe is not None and opts.edge_colour == "fallback" and vp.main.ndim == 3:
+        trunk_w = _probe_width(vp.main, trunk_probe, vp.camera)
     return StemEdges(trunk_w, trunk_probe, graft_w, graft_probe)
 
 
@@ -456,11 +458,12 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     stem_check = check_stem_depth(objects, dense, cam.main_scale, pair.main.intrinsics, canopy_mm,
                                   opts.check_without_tree_box) if opts.stem_check else None
     stem_map_depth = None
-    if opts.map_depth_for_stem:
+    # two photos that do not show one scene give a dense map of nothing: no depth may come from it
+    if opts.map_depth_for_stem and consistent:
         objects, stem_map_depth = depth_for_unmatched_stem(objects, dense, cam.main_scale, pair.main.intrinsics,
                                                            canopy_mm)
     stem_found = None
-    if opts.stem_from_depth:
+    if opts.stem_from_depth and consistent:
         objects, stem_found = add_stem_from_depth(objects, dense, cam.main_scale, cam.focal_px, cam.to_main_px,
                                                   pair.main.intrinsics, canopy_mm)
     t_dense = time.perf_counter()

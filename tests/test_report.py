@@ -118,3 +118,20 @@ def test_report_in_headless_chromium(measured, tmp_path):
     assert errors == []
     assert requests and all(u.startswith("file://") for u in requests), [u for u in requests if "file:" not in u]
     assert shot.stat().st_size > 20_000
+
+
+def test_a_pair_whose_matches_disagree_gets_no_depth_from_the_dense_map(measured):
+    # Tree 3 of this seed is a real pair whose matches the pair check rejects (its cross-baseline spread), and
+    # so is the pair of two scenes. The dense map of such a pair is no depth either: nothing may come from it.
+    # Mutation caught: the map's depth given to the unmatched stem boxes (or the stem found in the map)
+    # whatever the pair check said; the tree then went out with values.
+    _, out, _ = measured
+    import csv
+
+    with open(out, newline="") as f:
+        rows = list(csv.DictReader(f))
+    rejected = [r for r in rows if "do not look like one scene" in r["flags"]]
+    assert len(rejected) >= 2
+    for r in rejected:
+        assert r["status"] == "unmeasured", r["tree"]
+        assert "from-map" not in r["tree_depth_source"] and "from-depth" not in r["tree_depth_source"]

@@ -53,3 +53,32 @@ def test_grey_images_still_read():
     img[:, 180:221] = 60
     r = stem_width(img, 200.0, 150, 50.0, 40.0)
     assert r.ok and abs(r.width_px - 41.0) < 0.6
+
+
+class _Identity:
+    """A virtual camera whose image is the main photo itself."""
+
+    main_scale = 1.0
+
+    @staticmethod
+    def from_main_px(points):
+        return [tuple(p) for p in points]
+
+
+def test_the_trunk_is_read_in_colour_where_grey_finds_no_edges():
+    # Mutation caught: "fallback" reading grey only (the trunk then falls to its box width).
+    from types import SimpleNamespace
+
+    from applepheno.device.geometry import Intrinsics
+    from applepheno.device.measure.phenotypes import MeasureOptions, ObjectDepth
+    from applepheno.device.pipeline import read_stem_edges
+
+    img = stem_scene(37.0, noise=0.0)  # noiseless: grey is exactly flat, and finds no edge pair by chance
+    cam = Intrinsics(1000.0, 200.0, 150.0, 400, 300)
+    objects = [ObjectDepth(0, "trunk", (177.0, 20.0, 223.0, 110.0), 0.8, 2000.0),
+               ObjectDepth(1, "trunk", (177.0, 110.0, 223.0, 200.0), 0.8, 2000.0),
+               ObjectDepth(2, "graft", (170.0, 200.0, 230.0, 280.0), 0.8, 2000.0)]
+    vp = SimpleNamespace(main=img, camera=_Identity())
+    assert read_stem_edges(vp, objects, cam, MeasureOptions(edge_colour="grey")).trunk_width_px is None
+    fallback = read_stem_edges(vp, objects, cam, MeasureOptions(edge_colour="fallback"))
+    assert fallback.trunk_width_px is not None and abs(fallback.trunk_width_px - 37.0) < 0.6

@@ -50,8 +50,9 @@ def register(parser: argparse.ArgumentParser) -> None:
                              "are dropped, see the per-tree JSON's 'target')")
     parser.add_argument("--no-centre-stem", action="store_true",
                         help="keep the detector's whole-tree box even when it misses the stem nearest the centre of "
-                             "the view (by default the box is moved onto that stem; the per-tree JSON's "
-                             "'centre_stem' says when)")
+                             "the view, and the trunk and graft boxes of other columns in it (by default the box is "
+                             "moved onto that stem and the others' are dropped; the per-tree JSON's 'centre_stem' "
+                             "and 'other_stems' say when)")
     parser.add_argument("--graft-width", choices=["narrower", "box", "edges"], default="narrower",
                         help="ground diameter from the graft box's width, the silhouette edges, or the narrower "
                              "of the two (default: both err wide with a detector)")

@@ -48,10 +48,12 @@ class MeasureOptions:
     stem_depth: bool = True  # trunk and graft at the median depth of all stem matches (not one box's own)
     trunk_height_mm: float = 100.0  # where the trunk diameter is read: this far above the graft (section 2.1)
     edges: bool = True  # read the trunk's width from its silhouette edges when the pipeline provides them
-    # Where the edges are sought in colour (measure/refine.py) rather than grey: "trunk", "both" or "grey".
-    # In colour the union's scan finds the rootstock's edges below the bulge more often, and "narrower" then
-    # takes them: 6.1 -> 9.4 % ground MAPE on the default tuning trees, so the union stays grey.
-    edge_colour: str = "trunk"
+    # Where the stem's edges are sought in colour (measure/refine.py): "fallback" reads the trunk in grey and
+    # in colour only where grey finds no edge pair; "trunk" reads the trunk in colour, "both" the union too,
+    # "grey" neither. Colour first read 7 of 30 default-look test trees 7-22 % narrow (an edge inside the
+    # shaded bark) and the union's scan in colour finds the rootstock below the bulge (docs/experiments.md,
+    # "Stem edges in colour, and one stem per tree").
+    edge_colour: str = "fallback"
     # The union's width: "box" (the detection box's width), "edges" (the widest silhouette row of a scan down
     # the box) or "narrower" of the two. Both err wide with a detector (box slack; clutter beside the stem),
     # so the narrower one is the better reading: on 30 tuning trees 9.2 % MAPE against 12.4 (box), 16.4 (edges).

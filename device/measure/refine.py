@@ -7,8 +7,10 @@ the trunk's lean) and locating the two edges at sub-pixel precision gives the wi
 
 In colour, the profile is each pixel's colour projected on the line from the background's mean colour to
 the stem's: brown bark against green grass can have the same brightness, and grey threw that contrast
-away. On the tuning pairs this took the trunk's edge reading from 9.4-9.8 % to 5.5-5.6 % error in px
-(docs/experiments.md, "Stem edges in colour").
+away. On the tuning pairs this took the trunk's edge reading from 9.4-9.8 % to 5.5-5.6 % mean error in px,
+but on default-look test trees it put an edge inside the shaded bark of some stems that grey reads well,
+so the pipeline reads colour where grey finds no edge pair (docs/experiments.md, "Stem edges in colour,
+and one stem per tree").
 """
 
 from __future__ import annotations
