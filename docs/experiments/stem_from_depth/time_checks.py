@@ -6,6 +6,9 @@ detections cached so that the detector's drift between runs does not enter; the 
 measured once per pair and added to both totals.
 
     python docs/experiments/stem_from_depth/time_checks.py --runs 5
+
+`--off "KEY=V;..."` times other rules the same way (ab_options' variant syntax), e.g. the stem-edge rules:
+`--off "one_stem=false;map_depth_for_stem=false;check_without_tree_box=false;edge_colour=grey"`.
 """
 
 import argparse
@@ -13,16 +16,18 @@ import statistics
 import time
 from pathlib import Path
 
-from applepheno.bench.ab_options import CachedDetector
+from applepheno.bench.ab_options import CachedDetector, parse_variant
 from applepheno.device.detect.detector import load_detector
 from applepheno.device.pipeline import PipelineOptions, run_pair
 
 p = argparse.ArgumentParser()
 p.add_argument("--runs", type=int, default=5)
 p.add_argument("--cache", type=Path, default=Path("runs/bench-cache/pairs"))
+p.add_argument("--off", default="centre_stem=false;stem_from_depth=false;stem_check=false",
+               help="the settings that switch the rules off (default: the three of this folder)")
 args = p.parse_args()
 det = load_detector("models/yolov5s-apple.yaml", backend="onnxruntime", threads=2)
-off = PipelineOptions(centre_stem=False, stem_from_depth=False, stem_check=False)
+_, off = parse_variant("off:" + args.off)
 on = PipelineOptions()
 print("| pair | detect ms | measuring without, ms | with, ms | whole tree without / with | ratio |")
 print("|---|---|---|---|---|---|")
