@@ -28,6 +28,7 @@ from applepheno.device.measure.phenotypes import (
     select_target,
     stem_depth,
     stem_probes,
+    trunk_probes_without_graft,
 )
 from applepheno.device.measure.plausibility import is_implausible
 from applepheno.device.measure.refine import stem_width
@@ -236,9 +237,20 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
                 centre = graft_probes[len(graft_probes) // 2]
                 trunk_probe = replace(trunk_probe, x_px=trunk_probe.x_px + graft_probe.x_px - centre.x_px,
                                       y_px=trunk_probe.y_px + graft_probe.y_px - centre.y_px)
-    trunk_w = _probe_width(trunk_image, trunk_probe, vp.camera) if trunk_probe else None
-    if trunk_w is None and trunk_probe is not None and opts.edge_colour == "fallback" and vp.main.ndim == 3:
-        trunk_w = _probe_width(vp.main, trunk_probe, vp.camera)
+    def read_trunk(probe: StemProbe) -> float | None:
+        w = _probe_width(trunk_image, probe, vp.camera)
+        if w is None and opts.edge_colour == "fallback" and vp.main.ndim == 3:
+            w = _probe_width(vp.main, probe, vp.camera)
+        return w
+
+    if trunk_probe is not None and not graft_probes and opts.trunk_without_graft == "median3":
+        probes = trunk_probes_without_graft(objects, main_cam, opts)
+        read = [(p, w) for p, w in ((p, read_trunk(p)) for p in probes) if w is not None]
+        if read:
+            read.sort(key=lambda pw: pw[1])
+            trunk_probe, trunk_w = read[len(read) // 2]
+            return StemEdges(trunk_w, trunk_probe, None, None)
+    trunk_w = read_trunk(trunk_probe) if trunk_probe else None
     return StemEdges(trunk_w, trunk_probe, graft_w, graft_probe)
 
 

@@ -82,3 +82,27 @@ def test_the_trunk_is_read_in_colour_where_grey_finds_no_edges():
     assert read_stem_edges(vp, objects, cam, MeasureOptions(edge_colour="grey")).trunk_width_px is None
     fallback = read_stem_edges(vp, objects, cam, MeasureOptions(edge_colour="fallback"))
     assert fallback.trunk_width_px is not None and abs(fallback.trunk_width_px - 37.0) < 0.6
+
+
+def test_without_a_graft_the_trunk_is_the_median_of_the_lowest_boxes():
+    # No graft box: nothing anchors the reading 10 cm above the union, and the lowest trunk box often sits on
+    # the union's bulge. Mutation caught: reading the lowest box alone (as "lowest" does), or the widest box.
+    from types import SimpleNamespace
+
+    from applepheno.device.geometry import Intrinsics
+    from applepheno.device.measure.phenotypes import MeasureOptions, ObjectDepth
+    from applepheno.device.pipeline import read_stem_edges
+
+    img = np.full((300, 400, 3), 170, np.uint8)
+    img[:220, 182:219] = 60  # the trunk, 37 px
+    img[220:, 165:236] = 60  # the union and rootstock below it, 71 px
+    cam = Intrinsics(1000.0, 200.0, 150.0, 400, 300)
+    objects = [ObjectDepth(0, "trunk", (176.0, 40.0, 224.0, 120.0), 0.8, 2000.0),
+               ObjectDepth(1, "trunk", (176.0, 120.0, 224.0, 200.0), 0.8, 2000.0),
+               ObjectDepth(2, "trunk", (160.0, 215.0, 240.0, 295.0), 0.8, 2000.0)]
+    vp = SimpleNamespace(main=img, camera=_Identity())
+    lowest = read_stem_edges(vp, objects, cam, MeasureOptions(trunk_without_graft="lowest"))
+    assert lowest.trunk_width_px is not None and abs(lowest.trunk_width_px - 71.0) < 1.0
+    median = read_stem_edges(vp, objects, cam, MeasureOptions(trunk_without_graft="median3"))
+    assert median.trunk_width_px is not None and abs(median.trunk_width_px - 37.0) < 1.0
+    assert median.trunk_probe.y_px < 215  # read on a box of the trunk, not on the union

@@ -54,6 +54,11 @@ class MeasureOptions:
     # shaded bark) and the union's scan in colour finds the rootstock below the bulge (docs/experiments.md,
     # "Stem edges in colour, and one stem per tree").
     edge_colour: str = "fallback"
+    # Without a graft box the trunk has no 10 cm anchor: the median of the readings at the centres of the
+    # lowest 3 trunk boxes ("median3"), or the lowest box's alone ("lowest"), which often sits on the union's
+    # bulge. Tuning pairs with every graft box removed: trunk 19.60 -> 10.90 % (random look), 7.59 -> 6.80
+    # (default look) (docs/experiments.md, "The trunk without a graft box")
+    trunk_without_graft: str = "median3"
     # The union's width: "box" (the detection box's width), "edges" (the widest silhouette row of a scan down
     # the box) or "narrower" of the two. Both err wide with a detector (box slack; clutter beside the stem),
     # so the narrower one is the better reading: on 30 tuning trees 9.2 % MAPE against 12.4 (box), 16.4 (edges).
@@ -278,6 +283,21 @@ def stem_probes(objects: list[ObjectDepth], cam: Intrinsics,
             graft_probes.append(StemProbe(gx - sign * f * h * math.tan(a), gy + f * h,
                                           graft.width / max(math.cos(a), 0.5), max(3.0, 0.08 * h), lean, sign))
     return trunk_probe, graft_probes
+
+
+def trunk_probes_without_graft(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptions,
+                               n: int = 3) -> list[StemProbe]:
+    """Probes at the centres of the target's lowest `n` trunk boxes, for a stem whose graft was not detected."""
+    target = select_target(objects, cam)
+    trunks = sorted((o for o in target if o.cls_name == "trunk" and o.match_reason != STEM_FROM_DEPTH),
+                    key=lambda t: t.box[3], reverse=True)
+    lean, sign = _lean(trunks)
+    a = math.radians(lean)
+    probes = []
+    for t in trunks[:n]:
+        d_px = trunk_diameter_from_box(t.width, t.height, lean) / max(math.cos(a), 0.5)
+        probes.append(StemProbe(*t.center, d_px, max(3.0, 0.8 * d_px), lean, sign))
+    return probes
 
 
 def measure_trunk(trunks: list[ObjectDepth], objects: list[ObjectDepth], cam: Intrinsics,
