@@ -207,12 +207,15 @@ def _probe_width(image: np.ndarray, probe: StemProbe, cam) -> float | None:
 
 def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts: MeasureOptions) -> StemEdges:
     """Stem widths from silhouette edges: the graft union as the widest row of a scan down its box, the
-    trunk `trunk_height_mm` above that row (the paper measures 10 cm above the graft)."""
+    trunk `trunk_height_mm` above that row (the paper measures 10 cm above the graft); with no graft box, the
+    trunk as the median reading at the lowest trunk boxes (`trunk_without_graft`)."""
     trunk_probe, graft_probes = stem_probes(objects, main_cam, opts)
     if not opts.edges or (trunk_probe is None and not graft_probes):
         return StemEdges(None, trunk_probe, None, None)
     if opts.edge_colour not in ("grey", "fallback", "trunk", "both"):
         raise ValueError(f"edge_colour {opts.edge_colour!r}: expected grey, fallback, trunk or both")
+    if opts.trunk_without_graft not in ("lowest", "median3"):
+        raise ValueError(f"trunk_without_graft {opts.trunk_without_graft!r}: expected lowest or median3")
     gray = cv2.cvtColor(vp.main, cv2.COLOR_BGR2GRAY) if vp.main.ndim == 3 else vp.main
     graft_image = vp.main if opts.edge_colour == "both" else gray
     trunk_image = vp.main if opts.edge_colour in ("trunk", "both") else gray
@@ -237,6 +240,7 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
                 centre = graft_probes[len(graft_probes) // 2]
                 trunk_probe = replace(trunk_probe, x_px=trunk_probe.x_px + graft_probe.x_px - centre.x_px,
                                       y_px=trunk_probe.y_px + graft_probe.y_px - centre.y_px)
+
     def read_trunk(probe: StemProbe) -> float | None:
         w = _probe_width(trunk_image, probe, vp.camera)
         if w is None and opts.edge_colour == "fallback" and vp.main.ndim == 3:
@@ -244,7 +248,7 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
         return w
 
     if trunk_probe is not None and not graft_probes and opts.trunk_without_graft == "median3":
-        probes = trunk_probes_without_graft(objects, main_cam, opts)
+        probes = trunk_probes_without_graft(objects, main_cam)
         read = [(p, w) for p, w in ((p, read_trunk(p)) for p in probes) if w is not None]
         if read:
             read.sort(key=lambda pw: pw[1])

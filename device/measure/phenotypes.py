@@ -285,8 +285,7 @@ def stem_probes(objects: list[ObjectDepth], cam: Intrinsics,
     return trunk_probe, graft_probes
 
 
-def trunk_probes_without_graft(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptions,
-                               n: int = 3) -> list[StemProbe]:
+def trunk_probes_without_graft(objects: list[ObjectDepth], cam: Intrinsics, n: int = 3) -> list[StemProbe]:
     """Probes at the centres of the target's lowest `n` trunk boxes, for a stem whose graft was not detected."""
     target = select_target(objects, cam)
     trunks = sorted((o for o in target if o.cls_name == "trunk" and o.match_reason != STEM_FROM_DEPTH),
