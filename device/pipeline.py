@@ -247,14 +247,14 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
             w = _probe_width(vp.main, probe, vp.camera)
         return w
 
+    trunk_w = None
     if trunk_probe is not None and not graft_probes and opts.trunk_without_graft == "median3":
-        probes = trunk_probes_without_graft(objects, main_cam)
-        read = [(p, w) for p, w in ((p, read_trunk(p)) for p in probes) if w is not None]
+        read = sorted(((p, w) for p in trunk_probes_without_graft(objects, main_cam)
+                       if (w := read_trunk(p)) is not None), key=lambda pw: pw[1])
         if read:
-            read.sort(key=lambda pw: pw[1])
             trunk_probe, trunk_w = read[len(read) // 2]
-            return StemEdges(trunk_w, trunk_probe, None, None)
-    trunk_w = read_trunk(trunk_probe) if trunk_probe else None
+    if trunk_w is None and trunk_probe is not None:
+        trunk_w = read_trunk(trunk_probe)
     return StemEdges(trunk_w, trunk_probe, graft_w, graft_probe)
 
 

@@ -238,12 +238,16 @@ def stem_depth(objects: list[ObjectDepth]) -> tuple[float | None, str | None]:
     stem = [o for o in objects if o.cls_name in ("trunk", "graft") and o.depth_mm is not None]
     if not stem:
         return None, None
-    if all(o.match_reason == MAP_DEPTH for o in stem):
-        # no box of the stem was matched: the dense map's depth of its column (measure/stem_from_depth.py)
-        return float(np.median([o.depth_mm for o in stem])), f"fallback:{MAP_DEPTH} (" + ",".join(
-            f"{o.cls_name}#{o.index}" for o in stem) + ")"
-    return float(np.median([o.depth_mm for o in stem])), "stem median (" + ",".join(
+    # no box of the stem matched: the dense map's depth of its column (measure/stem_from_depth.py), a fallback
+    label = f"fallback:{MAP_DEPTH}" if all(o.match_reason == MAP_DEPTH for o in stem) else "stem median"
+    return float(np.median([o.depth_mm for o in stem])), f"{label} (" + ",".join(
         f"{STEM_FROM_DEPTH if o.match_reason == STEM_FROM_DEPTH else o.cls_name}#{o.index}" for o in stem) + ")"
+
+
+def _trunk_probe(x_px: float, y_px: float, box_diameter_px: float, lean_deg: float, lean_sign: float) -> StemProbe:
+    """A trunk probe: the horizontal width a box-solved diameter shows at this lean, and a band of 0.8 of it."""
+    d_px = box_diameter_px / max(math.cos(math.radians(lean_deg)), 0.5)
+    return StemProbe(x_px, y_px, d_px, max(3.0, 0.8 * d_px), lean_deg, lean_sign)
 
 
 def stem_probes(objects: list[ObjectDepth], cam: Intrinsics,
@@ -271,9 +275,8 @@ def stem_probes(objects: list[ObjectDepth], cam: Intrinsics,
         # The expected width sets the edge search window: take it from the trunk boxes at the probe's row
         # (the lowest box often takes in the graft union's bulge and would double the window).
         at_row = [t for t in trunks if t.box[1] <= y <= t.box[3]] or order[:1]
-        d_px = float(np.median([trunk_diameter_from_box(t.width, t.height, lean) for t in at_row])) \
-            / max(math.cos(a), 0.5)
-        trunk_probe = StemProbe(x, y, d_px, max(3.0, 0.8 * d_px), lean, sign)
+        trunk_probe = _trunk_probe(x, y, float(np.median([trunk_diameter_from_box(t.width, t.height, lean)
+                                                          for t in at_row])), lean, sign)
     graft_probes = []
     if graft is not None:
         gx, gy = graft.center
@@ -291,12 +294,7 @@ def trunk_probes_without_graft(objects: list[ObjectDepth], cam: Intrinsics, n: i
     trunks = sorted((o for o in target if o.cls_name == "trunk" and o.match_reason != STEM_FROM_DEPTH),
                     key=lambda t: t.box[3], reverse=True)
     lean, sign = _lean(trunks)
-    a = math.radians(lean)
-    probes = []
-    for t in trunks[:n]:
-        d_px = trunk_diameter_from_box(t.width, t.height, lean) / max(math.cos(a), 0.5)
-        probes.append(StemProbe(*t.center, d_px, max(3.0, 0.8 * d_px), lean, sign))
-    return probes
+    return [_trunk_probe(*t.center, trunk_diameter_from_box(t.width, t.height, lean), lean, sign) for t in trunks[:n]]
 
 
 def measure_trunk(trunks: list[ObjectDepth], objects: list[ObjectDepth], cam: Intrinsics,
