@@ -67,6 +67,12 @@ class PipelineOptions:
     # without capture.json's gravity, height is taken along the 'down' of the ground plane the pair sees
     # (measure/ground_contact.py); False measures in the plane facing the camera, as the paper does
     ground_posture: bool = True
+    # ... from the ground plane refined on the photos' pixels (stereo/plane_refine.py), not the map's alone:
+    # on tuning pairs the pitch's error against the accelerometer fell from a median 2.96 to 0.72 degree
+    refine_posture: bool = True
+    # the base row's plane refined the same way: its rows came nearer the truth on portrait tuning pairs, but
+    # tree height MAPE rose on 4 of 5 tuning sets (docs/experiments.md, "The ground plane on the pixels")
+    refine_base: bool = False
     # the target is the tree whose stem stands nearest the middle of the view (measure/centre_stem.py):
     # a whole-tree box that misses that stem is moved onto it; False keeps the detector's box
     centre_stem: bool = True
@@ -333,8 +339,8 @@ def dense_around_target(objects: list[ObjectDepth], vp: VirtualPair, main_cam: I
 
 
 def set_tree_base(objects: list[ObjectDepth], dense: DenseDisparity | None, vp: VirtualPair, main_cam: Intrinsics,
-                  offset_px: float = 0.0, posture: bool = False
-                  ) -> tuple[list[ObjectDepth], dict | None, GroundPosture | None]:
+                  offset_px: float = 0.0, posture: bool = False, refine_posture: bool = True,
+                  refine_base: bool = False) -> tuple[list[ObjectDepth], dict | None, GroundPosture | None]:
     """The target's whole-tree box with its base set where the stem meets the ground plane of the pair,
     and what was done; with `posture`, also the phone's posture from the ground below that base row (below the
     box's bottom where the base was not found)."""
@@ -348,15 +354,17 @@ def set_tree_base(objects: list[ObjectDepth], dense: DenseDisparity | None, vp: 
     stem_x = max(stems, key=lambda o: o.box[3]).center[0] if stems else (tree.box[0] + tree.box[2]) / 2
     box_v = tuple(v * cam.main_scale for v in tree.box)
     stem_disp = cam.focal_px * cam.baseline_length_mm / depth + offset_px
-    gc = find_ground_contact(dense, box_v, stem_x * cam.main_scale, stem_disp)
+    images = (vp.main, vp.ultrawide, cam.baseline_dir)
+    gc = find_ground_contact(dense, box_v, stem_x * cam.main_scale, stem_disp, images if refine_base else None)
     ground = None
     if posture:
         vi = cam.intrinsics
+        images = images if refine_posture else None
         ground = posture_from_ground(dense, box_v[3] if gc.y_px is None else gc.y_px, stem_x * cam.main_scale,
                                      STEM_BAND * (box_v[2] - box_v[0]), vi.focal_px, vi.cx_px, vi.cy_px,
-                                     cam.baseline_length_mm, offset_px)
+                                     cam.baseline_length_mm, offset_px, images)
     detail = {"method": "ground-contact", "box_bottom_px": round(tree.box[3], 1), "ground_cells": gc.cells,
-              "ground_rms_px": None if gc.rms_px is None else round(gc.rms_px, 3)}
+              "ground_rms_px": None if gc.rms_px is None else round(gc.rms_px, 3), "plane_from": gc.plane_from}
     if gc.y_px is None:
         detail["reason"] = gc.reason
         return objects, detail, ground
@@ -492,7 +500,8 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     base_detail, ground = None, None
     if opts.measure.tree_base == "stereo":
         objects, base_detail, ground = set_tree_base(objects, dense, vp, pair.main.intrinsics, offset_px,
-                                                     posture=opts.ground_posture)
+                                                     posture=opts.ground_posture, refine_posture=opts.refine_posture,
+                                                     refine_base=opts.refine_base)
     posture_from = None  # measure_height names capture.json's gravity "gravity"
     if down is None and ground is not None and ground.down is not None:
         down, posture_from = ground.down, "ground plane"

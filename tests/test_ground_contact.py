@@ -65,6 +65,37 @@ def test_a_ground_that_grows_too_slowly_to_place_the_base_is_refused():
     assert slow.y_px is None and "grows too slowly" in slow.reason
 
 
+def _textured_pair(true_d, h: int, w: int, seed: int = 5):
+    """A main image of random texture and the ultra-wide view of it as a surface of disparity true_d(x, y),
+    the ultra-wide below the main camera: the point at p in main is at p - d(p) * (0, -1) in it."""
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    main = cv2.normalize(cv2.GaussianBlur(rng.uniform(0, 255, (h, w)).astype(np.float32), (0, 0), 1.5), None,
+                         20, 235, cv2.NORM_MINMAX).astype(np.uint8)
+    qy, qx = np.mgrid[0:h, 0:w].astype(np.float64)
+    py = qy.copy()
+    for _ in range(6):
+        py = qy - true_d(qx, py)
+    return main, cv2.remap(main, qx.astype(np.float32), py.astype(np.float32), cv2.INTER_CUBIC)
+
+
+def test_the_base_row_from_the_pixels_where_the_maps_slope_is_off():
+    """The map's ground slope 10 % low, right at row 1000: the base it gives is ~20 rows high; refined on the
+    pair's pixels, the base comes back to within a few rows."""
+    box, slope, base_row, stem_disp = (450.0, 200.0, 750.0, 1280.0), 0.02, 1200.0, 12.0
+    horizon = base_row - stem_disp / slope
+    main, uw = _textured_pair(lambda x, y: slope * (y - horizon) + 0.001 * (x - 600), 1600, 1200)
+    dense = _scene(base_row, stem_disp, slope=slope, noise=0.05)
+    ys = (np.arange(400) * STEP)[:, None] + np.zeros((1, 300))
+    dense = DenseDisparity((dense.disparity_px - 0.1 * slope * (ys - 1000.0)).astype(np.float32), STEP, (0, 0),
+                           3000.0, 12.0)
+    from_map = find_ground_contact(dense, box, 600.0, stem_disp)
+    refined = find_ground_contact(dense, box, 600.0, stem_disp, images=(main, uw, (0.0, -1.0)))
+    assert from_map.plane_from == "dense map" and abs(from_map.y_px - base_row) > 12
+    assert refined.plane_from == "pixels" and refined.y_px == pytest.approx(base_row, abs=4)
+
+
 # --- the posture from the ground plane -----------------------------------------------------------------
 F, CX, CY, B = 1500.0, 600.0, 800.0, 12.0
 
@@ -123,3 +154,27 @@ def test_a_ground_no_hand_held_phone_sees_is_refused():
     assert posture_from_ground(flipped, 1100.0, 600.0, 40.0, F, CX, CY, B).down is None
     empty = DenseDisparity(np.full((400, 300), np.nan, np.float32), STEP, (0, 0), F, B)
     assert "too little ground" in posture_from_ground(empty, 1100.0, 600.0, 40.0, F, CX, CY, B).reason
+
+
+def test_the_photos_pixels_undo_a_map_whose_row_slope_is_wrong():
+    """SGBM's staircase of disparities gets the plane's row slope wrong over the few hundred rows below a
+    tree, and the slope is the pitch. The map here has the slope 30 % low, pivoted at the rows' middle;
+    refined on a textured pair of the true ground, the pitch comes back."""
+    from applepheno.device.measure.ground_contact import posture_from_ground
+    from applepheno.device.measure.posture import down_from_pitch_roll
+
+    down, height = down_from_pitch_roll(6.0, -2.0), 1200.0
+    main, uw = _textured_pair(lambda x, y: B / height * (down[0] * (x - CX) + down[1] * (y - CY) + down[2] * F),
+                              1600, 1200)
+    truth = _ground_seen_by(down, height, noise=0.05)
+    ys = (np.arange(400) * STEP)[:, None] + np.zeros((1, 300))
+    pivot = 1350.0
+    wrong = truth.disparity_px - 0.3 * B / height * down[1] * (ys - pivot)
+    dense = DenseDisparity(wrong.astype(np.float32), STEP, (0, 0), F, B)
+    base = 1100.0
+    from_map = posture_from_ground(dense, base, 600.0, 40.0, F, CX, CY, B)
+    refined = posture_from_ground(dense, base, 600.0, 40.0, F, CX, CY, B, images=(main, uw, (0.0, -1.0)))
+    assert from_map.pitch_deg is None or abs(from_map.pitch_deg - 6.0) > 3.0  # what the map alone says
+    assert refined.reason is None
+    assert refined.pitch_deg == pytest.approx(6.0, abs=0.5) and refined.roll_deg == pytest.approx(-2.0, abs=0.5)
+    assert refined.camera_height_mm == pytest.approx(height, rel=0.03)

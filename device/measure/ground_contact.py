@@ -21,6 +21,7 @@ import numpy as np
 
 from applepheno.device.measure.posture import pitch_roll_deg
 from applepheno.device.stereo.dense import DenseDisparity
+from applepheno.device.stereo.plane_refine import refine_plane
 
 LOWER_FROM = 0.55  # the box's lower 45 % and the map below it hold the ground beside the stem
 STEM_BAND = 0.12  # cells within this fraction of the box's width from the stem's column are left out
@@ -42,6 +43,7 @@ class GroundContact:
     plane: tuple[float, float, float] | None = None  # d = a x + b y + c, virtual px
     rms_px: float | None = None
     cells: int = 0
+    plane_from: str = "dense map"  # or "pixels"
 
 
 def ground_cells(dense: DenseDisparity, region_px: tuple[float, float, float, float],
@@ -55,10 +57,12 @@ def ground_cells(dense: DenseDisparity, region_px: tuple[float, float, float, fl
     return xs[keep], ys[keep], d[keep]
 
 
-def _trimmed_plane(dense: DenseDisparity, region_px: tuple[float, float, float, float], leave_out_x: tuple[float, float]
+def _trimmed_plane(dense: DenseDisparity, region_px: tuple[float, float, float, float],
+                   leave_out_x: tuple[float, float], inliers: list | None = None
                    ) -> tuple[tuple[float, float, float] | None, float | None, int]:
     """d = a x + b y + c fitted to the finite cells of a region (columns inside leave_out_x excluded), with
-    the outliers trimmed in three rounds; (None, None, n) when too few cells remain."""
+    the outliers trimmed in three rounds; (None, None, n) when too few cells remain. The kept cells' x and y
+    are appended to `inliers` when it is given."""
     x, y, v = ground_cells(dense, region_px, leave_out_x)
     if v.size < MIN_CELLS:
         return None, None, int(v.size)
@@ -73,39 +77,53 @@ def _trimmed_plane(dense: DenseDisparity, region_px: tuple[float, float, float, 
             return None, None, int(sel.sum())
     coef, *_ = np.linalg.lstsq(a[sel], v[sel], rcond=None)
     rms = float(np.sqrt(np.mean((v[sel] - a[sel] @ coef) ** 2)))
+    if inliers is not None:
+        inliers.extend((x[sel], y[sel]))
     return (float(coef[0]), float(coef[1]), float(coef[2])), rms, int(sel.sum())
 
 
-def fit_ground_plane(dense: DenseDisparity, tree_box: tuple[float, float, float, float], stem_x_px: float
-                     ) -> tuple[tuple[float, float, float] | None, float | None, int]:
+def fit_ground_plane(dense: DenseDisparity, tree_box: tuple[float, float, float, float], stem_x_px: float,
+                     inliers: list | None = None) -> tuple[tuple[float, float, float] | None, float | None, int]:
     """(a, b, c), the trimmed fit's rms and its cell count, or (None, None, n) when there is too little ground."""
     x1, y1, x2, y2 = tree_box
     band = STEM_BAND * (x2 - x1)
     return _trimmed_plane(dense, (dense.origin_px[0], y1 + LOWER_FROM * (y2 - y1), 1e9, 1e9),
-                          (stem_x_px - band, stem_x_px + band))
+                          (stem_x_px - band, stem_x_px + band), inliers)
+
+
+Images = tuple[np.ndarray, np.ndarray, tuple[float, float]]  # virtual main, virtual ultra-wide, baseline_dir
 
 
 def find_ground_contact(dense: DenseDisparity, tree_box: tuple[float, float, float, float], stem_x_px: float,
-                        stem_disparity_px: float) -> GroundContact:
-    """The base row of the stem (virtual px) on the ground plane beside it; tree_box in virtual px."""
-    plane, rms, n = fit_ground_plane(dense, tree_box, stem_x_px)
+                        stem_disparity_px: float, images: Images | None = None) -> GroundContact:
+    """The base row of the stem (virtual px) on the ground plane beside it; tree_box in virtual px. With
+    `images` the map's plane is refined on their pixels (stereo/plane_refine.py); where that fails, the
+    map's plane stands."""
+    kept: list = []
+    plane, rms, n = fit_ground_plane(dense, tree_box, stem_x_px, kept)
     if plane is None:
         return GroundContact(None, f"too little ground beside the stem in the dense map ({n} cells)", cells=n)
+    plane_from = "dense map"
+    if images is not None and rms <= MAX_RESIDUAL_PX:
+        refined = refine_plane(images[0], images[1], images[2], plane, *kept)
+        if refined.plane is not None:
+            plane, plane_from = refined.plane, "pixels"
     a, b, c = plane
     if b <= 0:
-        return GroundContact(None, "the fitted surface does not come nearer row by row: no ground", plane, rms, n)
+        return GroundContact(None, "the fitted surface does not come nearer row by row: no ground", plane, rms, n,
+                             plane_from)
     if rms > MAX_RESIDUAL_PX:
-        return GroundContact(None, f"the ground fit is loose (rms {rms:.2f} px)", plane, rms, n)
+        return GroundContact(None, f"the ground fit is loose (rms {rms:.2f} px)", plane, rms, n, plane_from)
     y = (stem_disparity_px - a * stem_x_px - c) / b
     x1, y1, x2, y2 = tree_box
     if DISPARITY_PRECISION_PX / b > MAX_BASE_ERROR * (y2 - y1):
         return GroundContact(None, f"the ground's disparity grows too slowly ({b * 1000:.2f} px per 1000 rows) to "
-                                   "place the base within 3 % of the tree's height", plane, rms, n)
+                                   "place the base within 3 % of the tree's height", plane, rms, n, plane_from)
     lo, hi = BASE_WINDOW
     if not y1 + lo * (y2 - y1) <= y <= y1 + hi * (y2 - y1):
         return GroundContact(None, f"the ground reaches the stem's disparity at row {y:.0f}, far from the box's "
-                                   f"lower end ({y2:.0f})", plane, rms, n)
-    return GroundContact(float(y), None, plane, rms, n)
+                                   f"lower end ({y2:.0f})", plane, rms, n, plane_from)
+    return GroundContact(float(y), None, plane, rms, n, plane_from)
 
 
 # Posture from the ground: a phone with no accelerometer reading (a photo from another app, no capture.json)
@@ -125,30 +143,42 @@ class GroundPosture:
     pitch_deg: float | None
     roll_deg: float | None
     reason: str | None = None
+    plane_from: str = "dense map"  # or "pixels": refined on the photos (stereo/plane_refine.py)
 
     def as_dict(self) -> dict:
         out = {"camera_height_mm": None if self.camera_height_mm is None else round(self.camera_height_mm, 1),
                "pitch_deg": None if self.pitch_deg is None else round(self.pitch_deg, 2),
-               "roll_deg": None if self.roll_deg is None else round(self.roll_deg, 2)}
+               "roll_deg": None if self.roll_deg is None else round(self.roll_deg, 2), "plane_from": self.plane_from}
         if self.reason:
             out["reason"] = self.reason
         return out
 
 
 def posture_from_ground(dense: DenseDisparity, base_y_px: float, stem_x_px: float, stem_band_px: float,
-                        focal_px: float, cx_px: float, cy_px: float, baseline_mm: float, offset_px: float = 0.0
-                        ) -> GroundPosture:
+                        focal_px: float, cx_px: float, cy_px: float, baseline_mm: float, offset_px: float = 0.0,
+                        images: Images | None = None) -> GroundPosture:
     """The camera's 'down' and height from the ground plane below the tree's base row (virtual px).
 
     Only the rows below the base are fitted: above it the tree's own lower canopy, at one depth, would pull
     the plane towards a wall and tilt the phone back. The map's disparities include the calibration's
-    `offset_px` (what a plane at infinity shows), removed here."""
+    `offset_px` (what a plane at infinity shows), removed here. With `images` (the virtual main and
+    ultra-wide images and the baseline direction) the map's plane is refined on their pixels
+    (stereo/plane_refine.py): the pitch rests on the plane's row slope, which the map's staircase of
+    disparities gets wrong over the few hundred rows below a tree."""
+    kept: list = []
     plane, rms, n = _trimmed_plane(dense, (dense.origin_px[0], base_y_px, 1e9, 1e9),
-                                   (stem_x_px - stem_band_px, stem_x_px + stem_band_px))
+                                   (stem_x_px - stem_band_px, stem_x_px + stem_band_px), kept)
     if plane is None:
         return GroundPosture(None, None, None, None, f"too little ground below the tree's base ({n} cells)")
     if rms > MAX_RESIDUAL_PX:
         return GroundPosture(None, None, None, None, f"the ground fit below the base is loose (rms {rms:.2f} px)")
+    if images is not None:
+        main_v, uw_v, baseline_dir = images
+        refined = refine_plane(main_v, uw_v, baseline_dir, plane, *kept)
+        if refined.plane is None:
+            return GroundPosture(None, None, None, None, f"ground plane not refined: {refined.reason}")
+        plane = refined.plane
+    plane_from = "dense map" if images is None else "pixels"
     a, b, c = plane
     c0 = a * cx_px + b * cy_px + c - offset_px
     v = np.array([a, b, c0 / focal_px])
@@ -161,8 +191,8 @@ def posture_from_ground(dense: DenseDisparity, base_y_px: float, stem_x_px: floa
     lo, hi = CAMERA_HEIGHT_MM
     if not lo <= height <= hi:
         why = f"the plane puts the phone {height / 1000:.2f} m above the ground (hand-held: {lo:g}-{hi:g} mm)"
-        return GroundPosture(None, height, pitch, roll, why)
+        return GroundPosture(None, height, pitch, roll, why, plane_from)
     if abs(pitch) > MAX_TILT_DEG or abs(roll) > MAX_TILT_DEG:
         return GroundPosture(None, height, pitch, roll, f"the plane tilts the phone {pitch:.0f} deg in pitch and "
-                                                        f"{roll:.0f} in roll (allowed {MAX_TILT_DEG:g})")
-    return GroundPosture(down, height, pitch, roll)
+                                                        f"{roll:.0f} in roll (allowed {MAX_TILT_DEG:g})", plane_from)
+    return GroundPosture(down, height, pitch, roll, None, plane_from)
