@@ -64,3 +64,30 @@ def test_two_unrelated_photos_or_too_few_pixels_are_refused():
     assert r.plane is None and r.reason
     few = refine_plane(_texture(3), _texture(3), (0.0, 1.0), TRUE_PLANE, xs[:50], ys[:50])
     assert few.plane is None and "too few" in few.reason
+
+
+def test_a_real_wall_from_two_wrong_starts_comes_to_one_plane_near_the_truth():
+    """Middlebury Teddy (real photos, quarter resolution): a 160 x 120 px patch of the background wall, whose
+    ground-truth disparity is planar to 0.18 px rms. Started 0.5 px off in slope or in offset, the refinement
+    lands on the same plane, within 0.2 px (mean) of the plane fitted to the truth."""
+    from pathlib import Path
+
+    from applepheno.device.stereo.middlebury import load_middlebury
+
+    scene = load_middlebury(Path(__file__).resolve().parents[1].parent / "shared" / "data" / "stereo" / "middlebury"
+                            / "Teddy")
+    ys, xs = np.mgrid[0:120, 60:220]
+    ok = np.isfinite(scene.disp0[0:120, 60:220]) & scene.nonoccluded[0:120, 60:220]
+    xs, ys = xs[ok].astype(float), ys[ok].astype(float)
+    a = np.column_stack([xs, ys, np.ones_like(xs)])
+    truth, *_ = np.linalg.lstsq(a, scene.disp0[0:120, 60:220][ok], rcond=None)
+    mx, my = xs.mean(), ys.mean()
+    starts = [(truth[0] + 0.004, truth[1] - 0.004, truth[2] - 0.004 * mx + 0.004 * my),
+              (truth[0], truth[1], truth[2] + 0.5)]
+    planes = []
+    for start in starts:
+        r = refine_plane(scene.im0, scene.im1, (1.0, 0.0), start, xs, ys)  # right image: x - d
+        assert r.reason is None and r.ncc > 0.95
+        planes.append(np.array(r.plane))
+    assert np.abs(a @ planes[0] - a @ planes[1]).max() < 0.02
+    assert np.abs(a @ planes[0] - a @ truth).mean() < 0.2
