@@ -22,6 +22,7 @@ import numpy as np
 
 from applepheno.device.capture.pair import find_pairs
 from applepheno.device.detect.detector import load_detector
+from applepheno.device.detect.oracle import OracleDetector
 from applepheno.device.measure import results as res
 from applepheno.device.measure.evaluate import PAPER_TABLE3, PHENOTYPES, evaluate
 from applepheno.device.measure.phenotypes import MeasureOptions
@@ -83,15 +84,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--backend", default="onnxruntime")
     p.add_argument("--drop", action="append", default=[], metavar="CLASS",
                    help="remove this class's detections before measuring (a detector that misses them)")
+    p.add_argument("--true-boxes", action="store_true",
+                   help="the simulator's true boxes (truth.json) in place of the detector: the geometry alone")
     args = p.parse_args(argv)
     variants = [parse_variant(v) for v in args.variant]
-    det = CachedDetector(load_detector(args.model, backend=args.backend), tuple(args.drop))
+    det = None if args.true_boxes else CachedDetector(load_detector(args.model, backend=args.backend),
+                                                      tuple(args.drop))
     rows = {n: [] for n, _ in variants}
     fruits = {n: [] for n, _ in variants}
     pairs = find_pairs(args.pairs)
     for k, pair in enumerate(pairs):
+        boxes = det or OracleDetector(pair / "truth.json", all_trees=True)
         for name, opts in variants:
-            d = run_pair(pair, det, opts).as_dict()
+            d = run_pair(pair, boxes, opts).as_dict()
             out = args.out / name / "results.csv"
             res.write_tree_json(out, pair.name, d)
             rows[name].append(res.tree_row(pair.name, d))

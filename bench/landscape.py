@@ -3,7 +3,8 @@
 Every scene is rendered in landscape with the phone's top to the left, to the right, and in portrait from
 the place a landscape photo needs (`sim pairs --fit-landscape`), so the three differ only in how the
 phone was held. Each set is measured with the shipped detector and with the simulator's true boxes, and
-scored against the truth; the table gives each phenotype's MAPE per orientation and the stem depth error.
+scored against the truth; the table gives each phenotype's MAPE per orientation and the stem depth error, and a
+second table how far each landscape value is from its portrait twin's, tree by tree.
 
     python -m applepheno.bench.landscape --trees 10 --seed 9601 --out runs/landscape_study
 """
@@ -60,6 +61,26 @@ def measure(folder: Path, out_csv: Path, detector_for) -> dict:
     return report
 
 
+AGREE_COLUMNS = (("trunk_diameter_mm", "trunk"), ("tree_height_mm", "height"), ("ground_diameter_mm", "ground"),
+                 ("fruit_horizontal_mean_mm", "fruit H mean"), ("fruit_vertical_mean_mm", "fruit V mean"),
+                 ("tree_depth_mm", "tree depth"))
+
+
+def agreement(portrait_csv: Path, other_csv: Path) -> dict[str, tuple[float, float, int, int]]:
+    """Per tree, a landscape value against its portrait twin's: (median |L/P - 1| %, mean L/P - 1 %, trees within
+    1 %, trees with both) per column of the results CSV."""
+    portrait = {r["tree"]: r for r in res.read_csv(portrait_csv)}
+    other = {r["tree"]: r for r in res.read_csv(other_csv)}
+    out = {}
+    for col, _ in AGREE_COLUMNS:
+        diffs = sorted((float(other[t][col]) / float(portrait[t][col]) - 1.0) * 100.0 for t in portrait
+                       if t in other and portrait[t].get(col) and other[t].get(col))
+        absd = sorted(abs(d) for d in diffs)
+        out[col] = (absd[len(absd) // 2] if absd else float("nan"), sum(diffs) / len(diffs) if diffs else float("nan"),
+                    sum(d <= 1.0 for d in absd), len(absd))
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--trees", type=int, default=10)
@@ -84,6 +105,15 @@ def main(argv: list[str] | None = None) -> int:
             lines.append(f"| {label} | {hold} | " + " | ".join(mape) +
                          f" | {rep['stem_depth_abs_err_pct_median']:.2f} % | {rep['stem_depth_missing']} |")
             print(lines[-1], file=sys.stderr)
+    lines += ["", "Per tree, each landscape photo against its portrait twin: median |L/P - 1| %, mean L/P - 1 %, "
+              "and the trees within 1 %", "",
+              "| boxes | held | " + " | ".join(label for _, label in AGREE_COLUMNS) + " |",
+              "|---" * (len(AGREE_COLUMNS) + 2) + "|"]
+    for tag, label in (("detector", "shipped detector"), ("oracle", "true boxes")):
+        for hold in ("landscape-left", "landscape-right"):
+            agree = agreement(args.out / tag / "portrait.csv", args.out / tag / f"{hold}.csv")
+            lines.append(f"| {label} | {hold} | " + " | ".join(
+                f"{m:.1f} / {b:+.1f} / {k} of {n}" for m, b, k, n in (agree[c] for c, _ in AGREE_COLUMNS)) + " |")
     text = "\n".join(lines) + "\n"
     print(text)
     (args.out / "landscape.md").write_text(text)

@@ -55,3 +55,20 @@ def test_a_fruit_row_is_not_measured_when_one_of_its_diameters_is_not():
                                         {"index": 4, "box": [0, 0, 10, 10], "horizontal": h, "vertical": h}]}}
     rows = fruit_rows("tree_0004", result)
     assert [r["flag"] for r in rows] == ["implausible:fruit_diameter", "measured"]
+
+
+def test_landscape_agreement_counts_trees_within_one_percent_of_their_portrait_twin(tmp_path):
+    from applepheno.bench.landscape import agreement
+
+    head = "tree,trunk_diameter_mm,tree_height_mm,ground_diameter_mm,fruit_horizontal_mean_mm," \
+           "fruit_vertical_mean_mm,tree_depth_mm\n"
+    (tmp_path / "p.csv").write_text(head + "t1,40,2000,90,70,70,3000\nt2,50,3000,100,70,70,3000\n"
+                                           "t3,30,2500,,70,70,3000\n")
+    # t1: all 0.5 % over; t2: height 3 % under, trunk 2 % over; t3 has no ground in portrait; t4 only in landscape
+    (tmp_path / "l.csv").write_text(head + "t1,40.2,2010,90.45,70.35,70.35,3015\nt2,51,2910,100,70,70,3000\n"
+                                           "t3,30,2500,95,70,70,3000\nt4,1,1,1,1,1,1\n")
+    a = agreement(tmp_path / "p.csv", tmp_path / "l.csv")
+    assert a["tree_height_mm"][2:] == (2, 3)  # t1 and t3 within 1 %, t2 not
+    assert abs(a["tree_height_mm"][1] - (0.5 - 3.0 + 0.0) / 3) < 1e-9
+    assert a["ground_diameter_mm"][3] == 2  # a tree without the value in either photo is not counted
+    assert a["trunk_diameter_mm"][2] == 2 and abs(a["trunk_diameter_mm"][0] - 0.5) < 1e-9
