@@ -70,8 +70,9 @@ class PipelineOptions:
     # ... from the ground plane refined on the photos' pixels (stereo/plane_refine.py), not the map's alone:
     # on tuning pairs the pitch's error against the accelerometer fell from a median 2.96 to 0.72 degree
     refine_posture: bool = True
-    # the base row's plane refined the same way: its rows came nearer the truth on portrait tuning pairs, but
-    # tree height MAPE rose on 4 of 5 tuning sets (docs/experiments.md, "The ground plane on the pixels")
+    # the base row's plane refined the same way: its rows come nearer the truth on the tuning pairs, but portrait
+    # height gets worse, because the map's high base had hidden the height model's own +2-3.6 % bias
+    # (docs/experiments.md, "The base at 64 MP, and the height model's own bias")
     refine_base: bool = False
     # the target is the tree whose stem stands nearest the middle of the view (measure/centre_stem.py):
     # a whole-tree box that misses that stem is moved onto it; False keeps the detector's box
@@ -354,15 +355,14 @@ def set_tree_base(objects: list[ObjectDepth], dense: DenseDisparity | None, vp: 
     stem_x = max(stems, key=lambda o: o.box[3]).center[0] if stems else (tree.box[0] + tree.box[2]) / 2
     box_v = tuple(v * cam.main_scale for v in tree.box)
     stem_disp = cam.focal_px * cam.baseline_length_mm / depth + offset_px
-    images = (vp.main, vp.ultrawide, cam.baseline_dir)
-    gc = find_ground_contact(dense, box_v, stem_x * cam.main_scale, stem_disp, images if refine_base else None)
+    pixels = (vp.main, vp.ultrawide, cam.baseline_dir)
+    gc = find_ground_contact(dense, box_v, stem_x * cam.main_scale, stem_disp, pixels if refine_base else None)
     ground = None
     if posture:
         vi = cam.intrinsics
-        images = images if refine_posture else None
         ground = posture_from_ground(dense, box_v[3] if gc.y_px is None else gc.y_px, stem_x * cam.main_scale,
                                      STEM_BAND * (box_v[2] - box_v[0]), vi.focal_px, vi.cx_px, vi.cy_px,
-                                     cam.baseline_length_mm, offset_px, images)
+                                     cam.baseline_length_mm, offset_px, pixels if refine_posture else None)
     detail = {"method": "ground-contact", "box_bottom_px": round(tree.box[3], 1), "ground_cells": gc.cells,
               "ground_rms_px": None if gc.rms_px is None else round(gc.rms_px, 3), "plane_from": gc.plane_from}
     if gc.y_px is None:

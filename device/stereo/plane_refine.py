@@ -4,13 +4,15 @@ SGBM's sub-pixel step locks its disparities towards whole map cells: on a ground
 grows steadily row by row, the map reads a staircase, flat for a map pixel of disparity and then jumping a
 whole one (on 16 MP tuning pairs: +-0.35 virtual px, a period of about 200 rows). A plane fitted to a
 stretch of rows that spans one or two steps gets its row slope wrong by a third or more, and the slope is
-what places the horizon, so the phone's pitch read from the ground was 15-20 degrees off on some trees.
+what places the horizon, so the phone's pitch read from the ground was 15-20 degrees off on some trees. At
+64 MP the map's cells are twice as coarse and the staircase is +-1 px.
 
 The plane is therefore refined by direct alignment: the ultra-wide image, warped by the plane's
 disparity d(x, y) = a x + b y + c along the baseline, is made to agree with the main image over the
 ground's pixels (Gauss-Newton on a, b, c and a gain and offset of brightness, with Tukey weights so that
 weeds, posts and stray leaves in the region count for nothing). It starts from the map's plane, which is
-within half a pixel everywhere, well inside the pull of a lightly blurred image.
+within about a map cell everywhere, inside the pull of a lightly blurred image: started half a pixel off in
+slope or offset, it lands on one plane (a Middlebury wall, tests/test_plane_refine.py).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-BLUR_SIGMA_PX = 1.0  # virtual px: widens the pull of the alignment beyond the map's +-0.5 px
+BLUR_SIGMA_PX = 1.0  # virtual px; 0.5-1.5 and coarse-to-fine gave the same minimum on the tuning trees
 ITERATIONS = 12
 MIN_SAMPLES = 400
 TUKEY_C = 4.685  # x the robust residual scale: Tukey's usual constant
