@@ -39,7 +39,7 @@ from applepheno.device.measure.stem_from_depth import (
     flag_unconfirmed,
 )
 from applepheno.device.measure.target import AGREE_RANGE, TargetDepth, parts_at_target_depth
-from applepheno.device.measure.tree_top import find_tree_top
+from applepheno.device.measure.tree_top import TopOptions, find_tree_top
 from applepheno.device.stereo.dense import DenseDisparity, dense_disparity
 from applepheno.device.stereo.matching import CLASS_OPTIONS, MatchResult, disparity_range_px, match_box
 from applepheno.device.stereo.virtual_focal import (
@@ -70,9 +70,9 @@ class PipelineOptions:
     # ... from the ground plane refined on the photos' pixels (stereo/plane_refine.py), not the map's alone:
     # on tuning pairs the pitch's error against the accelerometer fell from a median 2.96 to 0.72 degree
     refine_posture: bool = True
-    # the base row's plane refined the same way: its rows come nearer the truth on the tuning pairs, but portrait
-    # height gets worse, because the map's high base had hidden the height model's own +2-3.6 % bias
-    # (docs/experiments.md, "The base at 64 MP, and the height model's own bias")
+    # the base row's plane refined the same way: its rows come nearer the truth on tuning and test pairs, but
+    # height does not follow, alone or with the top's first textured row (MeasureOptions.top_fine): on the test
+    # trees it got worse on 3 of 4 sets (docs/experiments.md, "The top's first textured row")
     refine_base: bool = False
     # the target is the tree whose stem stands nearest the middle of the view (measure/centre_stem.py):
     # a whole-tree box that misses that stem is moved onto it; False keeps the detector's box
@@ -266,8 +266,8 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
 
 
 def trim_tree_top(objects: list[ObjectDepth], vp: VirtualPair, main_cam: Intrinsics,
-                  disparity_range: tuple[float, float],
-                  offset_px: float = 0.0) -> tuple[list[ObjectDepth], dict | None]:
+                  disparity_range: tuple[float, float], offset_px: float = 0.0,
+                  top_opts: TopOptions | None = None) -> tuple[list[ObjectDepth], dict | None]:
     """The target's whole-tree box with its top lowered to the first row of patches at the stem's disparity.
 
     Returns the objects (that one box replaced) and what was done, or None where nothing could be tried."""
@@ -279,9 +279,11 @@ def trim_tree_top(objects: list[ObjectDepth], vp: VirtualPair, main_cam: Intrins
     tree, cam = trees[0], vp.camera
     (x1, y1), (x2, y2) = cam.from_main_px([tree.box[:2], tree.box[2:]])
     stem_disp = cam.focal_px * cam.baseline_length_mm / depth + offset_px
-    top = find_tree_top(vp.main, vp.ultrawide, (x1, y1, x2, y2), stem_disp, cam.baseline_dir, *disparity_range)
-    detail = {"method": "stereo", "box_top_px": round(tree.box[1], 1), "patch_px": round(top.patch_px / cam.main_scale),
-              "matches": top.matches_tried}
+    top_opts = top_opts or TopOptions()
+    top = find_tree_top(vp.main, vp.ultrawide, (x1, y1, x2, y2), stem_disp, cam.baseline_dir, *disparity_range,
+                        top_opts)
+    detail = {"method": "stereo", "row": top_opts.fine or "half-step", "box_top_px": round(tree.box[1], 1),
+              "patch_px": round(top.patch_px / cam.main_scale), "matches": top.matches_tried}
     if top.y_px is None or top.y_px <= y1:
         detail["reason"] = top.reason or "the box's own top row is tree"
         return objects, detail
@@ -292,15 +294,15 @@ def trim_tree_top(objects: list[ObjectDepth], vp: VirtualPair, main_cam: Intrins
 
 
 def lay_tree_on_stem(objects: list[ObjectDepth], vp: VirtualPair, main_cam: Intrinsics,
-                     disparity_range: tuple[float, float], offset_px: float = 0.0
-                     ) -> tuple[list[ObjectDepth], dict | None]:
+                     disparity_range: tuple[float, float], offset_px: float = 0.0,
+                     top_opts: TopOptions | None = None) -> tuple[list[ObjectDepth], dict | None]:
     """No whole-tree box: one laid on the centre stem (centre_stem.tree_from_stem), its top where the stereo
     scan finds the tree's. A box laid from the image's top row has no top of its own, so without that the
     objects stay as the detector left them (None: nothing laid)."""
     laid, detail = tree_from_stem(objects, main_cam)
     if detail is None:
         return objects, None
-    trimmed, top = trim_tree_top(laid, vp, main_cam, disparity_range, offset_px)
+    trimmed, top = trim_tree_top(laid, vp, main_cam, disparity_range, offset_px, top_opts)
     if top is None or "trimmed_px" not in top:
         return objects, None
     return trimmed, detail
@@ -465,10 +467,12 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
         for i, d in enumerate(detected)
     ]
     recentred = None
+    top_opts = TopOptions(fine=opts.measure.top_fine, edge_frac=opts.measure.top_edge_frac)
     if opts.centre_stem:
         objects, recentred = recentre_target(objects, pair.main.intrinsics)
         if recentred is None and opts.measure.tree_top == "stereo":
-            objects, recentred = lay_tree_on_stem(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px)
+            objects, recentred = lay_tree_on_stem(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px,
+                                                  top_opts)
     other_stems = None
     if opts.one_stem:
         objects, other_stems = one_stem(objects, pair.main.intrinsics)
@@ -496,7 +500,8 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     edges = read_stem_edges(vp, select_target(objects, pair.main.intrinsics), pair.main.intrinsics, opts.measure)
     top_detail = None
     if opts.measure.tree_top == "stereo":
-        objects, top_detail = trim_tree_top(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px)
+        objects, top_detail = trim_tree_top(objects, vp, pair.main.intrinsics, (d_min, d_max), offset_px,
+                                            top_opts)
     base_detail, ground = None, None
     if opts.measure.tree_base == "stereo":
         objects, base_detail, ground = set_tree_base(objects, dense, vp, pair.main.intrinsics, offset_px,

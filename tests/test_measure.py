@@ -231,3 +231,27 @@ def test_graft_width_narrower_of_box_and_edges():
     assert ground("narrower", 120.0).value_mm == box_mm  # wider edges: the box stands
     assert ground("narrower", None).value_mm == box_mm  # edges unread: the box stands
     assert ground("edges", 120.0).value_mm > box_mm
+
+
+@pytest.mark.parametrize("eye_mm", [1200.0, 4500.0])  # looking up at the crown, and down on it from a mast
+def test_round_crown_top_read_on_the_tangent_plane(eye_mm):
+    """A spherical crown's top row is the ray's tangent to it: in the stem's plane that ray runs high, and
+    with `crown_roundness` 1 the sphere of the box's half-width puts it back at the true top."""
+    depth, height, radius = 3000.0, 3000.0, 600.0
+    down = np.array([0.0, 1.0, 0.0])  # the phone held level
+    centre_y = eye_mm - height + radius  # camera frame: y grows downwards, the eye at 0
+    # the upper tangent from the eye to the circle in the stem's vertical plane (x = 0)
+    dist = math.hypot(depth, centre_y)
+    tangent = math.atan2(centre_y, depth) - math.asin(radius / dist)
+    top_row = CAM.cy_px + CAM.focal_px * math.tan(tangent)
+    base_row = CAM.cy_px + CAM.focal_px * eye_mm / depth
+    half_w = CAM.focal_px * radius / depth
+    whole = (CAM.cx_px - half_w, top_row, CAM.cx_px + half_w, base_row)
+    trunk_c = np.array([0.0, eye_mm - 300.0, depth])
+    tc = project_px(trunk_c, CAM)
+    trunk = (tc[0] - 18, tc[1] - 36, tc[0] + 18, tc[1] + 36)
+    objects = [obj(0, "whole_tree", whole, None), obj(1, "trunk", trunk, depth)]
+    plane = measure_tree(objects, CAM, down=down).tree_height.value_mm
+    sphere = measure_tree(objects, CAM, MeasureOptions(crown_roundness=1.0), down=down).tree_height.value_mm
+    assert plane > height + 20.0  # the stem's plane alone reads the crown tall, from below and from above
+    assert sphere == pytest.approx(height, abs=3.0)

@@ -18,14 +18,14 @@ def _texture(seed: int) -> np.ndarray:
     return cv2.GaussianBlur(cv2.resize(small, (W, H), interpolation=cv2.INTER_CUBIC), (0, 0), 1.0) * 200 + 20
 
 
-def _scene(wire: bool = True) -> tuple[np.ndarray, np.ndarray]:
+def _scene(wire: bool = True, hills: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Main and second image, layer by layer from the back, each layer moved by its own disparity."""
     rows = np.arange(H)[:, None]
     cols = np.arange(W)[None, :]
     layers = [  # (texture, mask, disparity)
         (_texture(1), np.broadcast_to((rows >= 180) & (rows < 330), (H, W)), D_HILLS),
         (_texture(2), (rows >= TREE_TOP) & (cols >= 100) & (cols < 300), D_TREE),
-    ]
+    ][0 if hills else 1:]
     if wire:
         layers.append((np.full((H, W), 30.0, np.float32), np.broadcast_to(np.abs(rows - 120) <= 1, (H, W)), D_TREE))
     out = []
@@ -64,3 +64,24 @@ def test_nothing_at_the_stem_disparity_leaves_the_box_alone():
     flat = np.full((H, W, 3), 200, np.uint8)
     top = find_tree_top(flat, flat, BOX, D_TREE, DOWN, 0.5, 40.0)
     assert top.y_px is None and top.matches_tried == 0  # sky only: nothing worth a match
+
+
+def test_the_fine_top_finds_the_canopys_first_row_under_sky():
+    """The half-step scan stops up to half a patch above the canopy; its "edge" refinement finds the first
+    textured row of the patches that matched."""
+    main, second = _scene(wire=False, hills=False)
+    box = (80.0, 70.0, 320.0, 620.0)  # box height 550: 24 px patches, half steps of 12 from row 70
+    coarse = find_tree_top(main, second, box, D_TREE, DOWN, 0.5, 40.0, TopOptions(fine=""))
+    scan = find_tree_top(main, second, box, D_TREE, DOWN, 0.5, 40.0, TopOptions(fine="scan"))
+    edge = find_tree_top(main, second, box, D_TREE, DOWN, 0.5, 40.0, TopOptions(fine="edge"))
+    assert TREE_TOP - coarse.y_px >= 6  # the grid's own offset from the canopy
+    assert coarse.y_px <= scan.y_px <= TREE_TOP  # eighths of a patch, never past the canopy
+    assert abs(edge.y_px - TREE_TOP) <= 3  # the blur and the Sobel spread the sky-to-leaf step by ~3 rows
+
+
+def test_the_fine_top_never_rises_above_the_scans_row():
+    """Hills behind the crown are texture too: the edge then sits at the patch's first row, not above it."""
+    main, second = _scene(wire=False)
+    coarse = find_tree_top(main, second, BOX, D_TREE, DOWN, 0.5, 40.0, TopOptions(fine=""))
+    edge = find_tree_top(main, second, BOX, D_TREE, DOWN, 0.5, 40.0, TopOptions(fine="edge"))
+    assert coarse.y_px <= edge.y_px <= TREE_TOP

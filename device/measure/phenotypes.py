@@ -67,6 +67,12 @@ class MeasureOptions:
     trunk_graft_ratio_range: tuple[float, float] = (0.37, 0.57)
     fruit_depth: str = "canopy"  # or "own" (the paper: each fruit its own match, else the nearest object's)
     tree_top: str = "stereo"  # or "box": the whole-tree box's top as detected (device/measure/tree_top.py)
+    # The stereo top's row within the scan's half step (TopOptions.fine): "" keeps the half-step row; "edge",
+    # the first textured row of the patches that matched, erred less on the tuning sets (median -0.03 to +0.70 %
+    # of the tree's span, against -1.80 to +0.61), but with the base on the pixels it made test-tree height
+    # worse on 3 of 4 sets (docs/experiments.md, "The top's first textured row")
+    top_fine: str = ""
+    top_edge_frac: float = 0.1  # "edge": a textured row's share of the patch's most textured row's energy
     # "stereo": the height's bottom where the ground plane of the dense map meets the stem's disparity
     # (device/measure/ground_contact.py); "box": the whole-tree box's bottom as detected
     tree_base: str = "stereo"
@@ -75,6 +81,11 @@ class MeasureOptions:
     # "outline": a fruit's diameters from the ellipse of its rim (device/measure/fruit_outline.py), the box
     # standing in, flagged, where no outline is found; "box": the detector box's width and height (the paper)
     fruit_size: str = "outline"
+    # The top row of a rounded crown seen from below is the ray's tangent to its near side, and put back into
+    # the stem's plane that point rises. With a sphere of radius r = roundness * half the box's width on top,
+    # the ray at elevation a meets the crown's true top height on a plane r * tan(a / 2) nearer the phone
+    # than the stem (farther when the phone looks down on it). 0 keeps the stem's plane.
+    crown_roundness: float = 0.0
 
 
 @dataclass
@@ -383,13 +394,15 @@ def tree_depth(objects: list[ObjectDepth], opts: MeasureOptions) -> tuple[float 
 
 
 def measure_height(tree: ObjectDepth | None, depth_mm: float | None, depth_src: str | None, cam: Intrinsics,
-                   down: np.ndarray | None = None, anchor_px: tuple[float, float] | None = None) -> Value:
+                   down: np.ndarray | None = None, anchor_px: tuple[float, float] | None = None,
+                   crown_roundness: float = 0.0) -> Value:
     """Tree height: the whole-tree box from top to root, measured in the tree's vertical plane.
 
     Without posture the plane faces the camera at the tree's depth (the paper's geometry). With the
     gravity direction from capture.json the plane is vertical (it contains 'down'), passes through the
     trunk and faces the camera's horizontal viewing direction, and the height is taken along gravity,
-    which removes the foreshortening of a pitched phone (paper Fig. 13).
+    which removes the foreshortening of a pitched phone (paper Fig. 13). The top is read on a parallel
+    plane, moved towards the phone by the crown's roundness (MeasureOptions.crown_roundness).
     """
     if tree is None:
         return Value(None, MISSING)
@@ -409,12 +422,19 @@ def measure_height(tree: ObjectDepth | None, depth_mm: float | None, depth_src: 
         forward = np.array([0.0, 0.0, 1.0])
         normal = forward - np.dot(forward, down) * down
         normal /= np.linalg.norm(normal)
-        top = ray_plane_point_mm(cx, y1, cam, anchor, normal)
+        ray = np.array([(cx - cam.cx_px) / cam.focal_px, (y1 - cam.cy_px) / cam.focal_px, 1.0])
+        elevation = float(np.arcsin(np.clip(-np.dot(ray, down) / np.linalg.norm(ray), -1.0, 1.0)))
+        radius_mm = crown_roundness * 0.5 * (x2 - x1) * depth_mm / cam.focal_px
+        ahead_mm = radius_mm * float(np.tan(elevation / 2))
+        top = ray_plane_point_mm(cx, y1, cam, anchor - ahead_mm * normal, normal)
         bottom = ray_plane_point_mm(cx, y2, cam, anchor, normal)
         h = float(np.dot(bottom - top, down))
         posture = "gravity"
     flag = MEASURED if depth_src and not depth_src.startswith("fallback") else (depth_src or MISSING)
-    return Value(h, flag, depth_mm, depth_src, {"posture": posture, "height_px": round(y2 - y1, 1)})
+    detail = {"posture": posture, "height_px": round(y2 - y1, 1)}
+    if down is not None and crown_roundness:
+        detail["top_plane_ahead_mm"] = round(ahead_mm, 1)
+    return Value(h, flag, depth_mm, depth_src, detail)
 
 
 def canopy_fruit_depths(objects: list[ObjectDepth], opts: MeasureOptions) -> dict[int, tuple[float, str]]:
@@ -523,7 +543,7 @@ def measure_tree(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptio
     if trunks or grafts:
         low = max(trunks + grafts, key=lambda o: o.box[3])
         anchor = low.center
-    height = measure_height(tree, depth, src, cam, down, anchor)
+    height = measure_height(tree, depth, src, cam, down, anchor, opts.crown_roundness)
     if tree is not None and tree.match_reason == TREE_FROM_STEM and height.value_mm is not None:
         # the box was laid on the stem by the pair, not drawn by the detector (measure/centre_stem.py)
         height.flag = f"fallback:{TREE_FROM_STEM}"

@@ -30,6 +30,11 @@ class TopOptions:
     min_hits: int = 2  # patches at the stem's disparity a row needs to be the tree's top
     min_std: float = 4.0  # grey-level std below this: sky, no match to try
     min_corner_ratio: float = 0.05  # structure tensor's small / large eigenvalue below this: a line (a wire)
+    # The scan steps by half a patch, so the row found is up to that far above the tree's top. "scan" goes
+    # back over the last half step in eighths of a patch; "edge" then puts the top at the first textured row
+    # of the patches that matched (sky has none); "" keeps the half-step row.
+    fine: str = ""
+    edge_frac: float = 0.1  # a row is textured at this share of the patch's most textured row's gradient energy
 
 
 @dataclass(frozen=True)
@@ -66,10 +71,11 @@ def find_tree_top(main_img: np.ndarray, target_img: np.ndarray, box: tuple[float
     y0 = y = max(0, int(round(y1)))
     band = main_img[y0:int(y1 + opts.scan_frac * h) + p]  # only the scanned rows need grey levels
     gray = band if band.ndim == 2 else cv2.cvtColor(band, cv2.COLOR_BGR2GRAY)
-    rows, tried = 0, 0
-    while y + p <= main_img.shape[0] and y < y1 + opts.scan_frac * h:
-        rows += 1
-        hits = 0
+    tried = 0
+
+    def row_hits(y: int) -> list[int]:
+        nonlocal tried
+        hits = []
         for x in xs:
             patch = gray[y - y0:y - y0 + p, x:x + p].astype(np.float32)
             if patch.shape != (p, p) or patch.std() < opts.min_std:
@@ -80,8 +86,37 @@ def find_tree_top(main_img: np.ndarray, target_img: np.ndarray, box: tuple[float
             m = match_box(main_img, target_img, (x, y, x + p, y + p), baseline_dir=baseline_dir,
                           min_disp_px=min_disp_px, max_disp_px=max_disp_px)
             if m.ok and abs(m.disparity_px - stem_disparity_px) <= tol:
-                hits += 1
-                if hits >= opts.min_hits:
-                    return TreeTop(float(y), p, rows, tried)
+                hits.append(x)
+                if len(hits) >= opts.min_hits:
+                    break
+        return hits
+
+    rows = 0
+    while y + p <= main_img.shape[0] and y < y1 + opts.scan_frac * h:
+        rows += 1
+        hits = row_hits(y)
+        if len(hits) >= opts.min_hits:
+            if opts.fine and y > y0:
+                fine_step = max(1, p // 8)
+                for yf in range(y - step + fine_step, y, fine_step):
+                    finer = row_hits(yf)
+                    if len(finer) >= opts.min_hits:
+                        y, hits = yf, finer
+                        break
+            top = float(y)
+            if opts.fine == "edge":
+                top += float(np.median([_first_textured_row(gray[y - y0:y - y0 + p, x:x + p], opts.edge_frac)
+                                        for x in hits]))
+            return TreeTop(top, p, rows, tried)
         y += step
     return TreeTop(None, p, rows, tried, "no row of patches at the stem's disparity in the scanned part")
+
+
+def _first_textured_row(patch: np.ndarray, frac: float) -> int:
+    """The first row of `patch` whose gradient energy reaches `frac` of its most textured row's."""
+    g = cv2.GaussianBlur(patch.astype(np.float32), (3, 3), 0)
+    energy = (np.abs(cv2.Sobel(g, cv2.CV_32F, 1, 0)) + np.abs(cv2.Sobel(g, cv2.CV_32F, 0, 1))).mean(axis=1)
+    energy = np.convolve(energy, np.ones(3) / 3, mode="same")  # one noisy row is not an edge
+    ref = float(energy.max())  # the patch matched, so it holds tree: its most textured rows are
+    above = np.nonzero(energy >= frac * ref)[0]
+    return int(above[0]) if above.size and ref > 0 else 0
