@@ -124,15 +124,37 @@ def fingerprint(settings: BatchSettings) -> dict:
 _LOCAL = threading.local()  # one detector per worker thread: a Dask worker may run several tasks at once
 
 
+def pipeline_options(settings: BatchSettings):
+    """The pipeline's options for these settings (the CLI's --tree-top stereo-edge and --tree-base stereo-pixels
+    are the stereo top and base with their rows refined)."""
+    from applepheno.device.measure.phenotypes import MeasureOptions
+    from applepheno.device.measure.target import AGREE_RANGE
+    from applepheno.device.pipeline import PipelineOptions
+
+    calibration = None
+    if settings.calib:
+        from applepheno.device.stereo.calibration import load_calibration
+
+        calibration = load_calibration(settings.calib)
+    return PipelineOptions(mode=settings.mode, use_capture=settings.use_capture, calibration=calibration,
+                           self_calibrate=settings.self_calibrate,
+                           target_agree_range=AGREE_RANGE if settings.depth_check else None,
+                           ground_posture=settings.ground_posture, centre_stem=settings.centre_stem,
+                           one_stem=settings.centre_stem, refine_base=settings.tree_base == "stereo-pixels",
+                           measure=MeasureOptions(trunk_method=settings.trunk_method, tree_depth=settings.tree_depth,
+                                                  graft_width=settings.graft_width,
+                                                  tree_top=settings.tree_top.removesuffix("-edge"),
+                                                  top_fine="edge" if settings.tree_top == "stereo-edge" else "",
+                                                  tree_base=settings.tree_base.removesuffix("-pixels"),
+                                                  fruit_size=settings.fruit_size))
+
+
 def worker_tools(settings: BatchSettings):
     """The detector and pipeline options for these settings, built once per worker (thread) and kept."""
     cached = getattr(_LOCAL, "tools", None)
     if cached is not None and cached[0] == settings:
         return cached[1], cached[2]
     from applepheno.device.detect.detector import load_detector
-    from applepheno.device.measure.phenotypes import MeasureOptions
-    from applepheno.device.measure.target import AGREE_RANGE
-    from applepheno.device.pipeline import PipelineOptions
 
     if settings.int8:
         from applepheno.device.detect.int8 import load_int8_detector
@@ -148,19 +170,7 @@ def worker_tools(settings: BatchSettings):
 
         # One box per section: the alternative lattices only help validation's ranking.
         detector.trunk_stack = TrunkStackSettings(alternate=0.0)
-    calibration = None
-    if settings.calib:
-        from applepheno.device.stereo.calibration import load_calibration
-
-        calibration = load_calibration(settings.calib)
-    opts = PipelineOptions(mode=settings.mode, use_capture=settings.use_capture, calibration=calibration,
-                           self_calibrate=settings.self_calibrate,
-                           target_agree_range=AGREE_RANGE if settings.depth_check else None,
-                           ground_posture=settings.ground_posture, centre_stem=settings.centre_stem,
-                           one_stem=settings.centre_stem,
-                           measure=MeasureOptions(trunk_method=settings.trunk_method, tree_depth=settings.tree_depth,
-                                                  graft_width=settings.graft_width, tree_top=settings.tree_top,
-                                                  tree_base=settings.tree_base, fruit_size=settings.fruit_size))
+    opts = pipeline_options(settings)
     _LOCAL.tools = (settings, detector, opts)
     return detector, opts
 

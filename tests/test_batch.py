@@ -213,3 +213,15 @@ def test_two_pairs_of_one_name_are_refused(pairs, tmp_path, capsys):
                "--model", str(MODEL)])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "tree_x" in err
+
+
+def test_cli_row_refinements_reach_the_pipeline():
+    """--tree-top stereo-edge and --tree-base stereo-pixels are the stereo ends with their rows refined."""
+    plain = batch.pipeline_options(batch.BatchSettings(model=str(MODEL)))
+    assert (plain.refine_base, plain.measure.tree_top, plain.measure.top_fine) == (False, "stereo", "")
+    refined = batch.pipeline_options(batch.BatchSettings(model=str(MODEL), tree_top="stereo-edge",
+                                                         tree_base="stereo-pixels"))
+    assert (refined.refine_base, refined.measure.tree_top, refined.measure.top_fine) == (True, "stereo", "edge")
+    assert refined.measure.tree_base == "stereo"
+    boxes = batch.pipeline_options(batch.BatchSettings(model=str(MODEL), tree_top="box", tree_base="box"))
+    assert (boxes.refine_base, boxes.measure.tree_top, boxes.measure.tree_base) == (False, "box", "box")
