@@ -21,10 +21,14 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from applepheno import __version__
 from applepheno.device.measure import results as res
 from applepheno.errors import UserError
+
+if TYPE_CHECKING:
+    from applepheno.device.pipeline import PipelineOptions
 
 Item = Path | tuple[str, str]
 
@@ -124,7 +128,7 @@ def fingerprint(settings: BatchSettings) -> dict:
 _LOCAL = threading.local()  # one detector per worker thread: a Dask worker may run several tasks at once
 
 
-def pipeline_options(settings: BatchSettings):
+def pipeline_options(settings: BatchSettings) -> PipelineOptions:
     """The pipeline's options for these settings (the CLI's --tree-top stereo-edge and --tree-base stereo-pixels
     are the stereo top and base with their rows refined)."""
     from applepheno.device.measure.phenotypes import MeasureOptions

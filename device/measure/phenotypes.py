@@ -28,6 +28,7 @@ from applepheno.device.geometry import (
 )
 from applepheno.device.measure.fruit_outline import FruitOutline
 from applepheno.device.measure.plausibility import check_phenotypes
+from applepheno.device.measure.tree_top import TopOptions
 
 # Paper section 2.7: mean ground (graft) diameter over trunk diameter in its ground truth.
 GRAFT_TO_TRUNK_RATIO = 2.18
@@ -71,8 +72,8 @@ class MeasureOptions:
     # the first textured row of the patches that matched, erred less on the tuning sets (median -0.03 to +0.70 %
     # of the tree's span, against -1.80 to +0.61), but with the base on the pixels it made test-tree height
     # worse on 3 of 4 sets (docs/experiments.md, "The top's first textured row")
-    top_fine: str = ""
-    top_edge_frac: float = 0.1  # "edge": a textured row's share of the patch's most textured row's energy
+    top_fine: str = TopOptions.fine
+    top_edge_frac: float = TopOptions.edge_frac  # "edge": a textured row's share of the most textured row's energy
     # "stereo": the height's bottom where the ground plane of the dense map meets the stem's disparity
     # (device/measure/ground_contact.py); "box": the whole-tree box's bottom as detected
     tree_base: str = "stereo"

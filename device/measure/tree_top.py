@@ -62,6 +62,8 @@ def find_tree_top(main_img: np.ndarray, target_img: np.ndarray, box: tuple[float
                   stem_disparity_px: float, baseline_dir: tuple[float, float], min_disp_px: float,
                   max_disp_px: float, opts: TopOptions = TopOptions()) -> TreeTop:
     """Scan `box` (virtual px) of the rectified pair downwards for the first row of tree patches."""
+    if opts.fine not in ("", "scan", "edge"):
+        raise ValueError(f"TopOptions.fine {opts.fine!r}: expected '', 'scan' or 'edge'")
     x1, y1, x2, y2 = box
     h, w = y2 - y1, x2 - x1
     p = int(np.clip(opts.patch_frac * h, opts.min_patch_px, opts.max_patch_px))
