@@ -78,9 +78,12 @@ def misalignment(rig: Rig) -> np.ndarray:
     return rotation_from_euler_deg(*rig.misalign_deg)
 
 
-def make_cameras(profile: PhoneProfile, rig: Rig, scale: float = 1.0) -> tuple[ViewCamera, ViewCamera]:
+def make_cameras(profile: PhoneProfile, rig: Rig, scale: float = 1.0,
+                 uw_scale: float | None = None) -> tuple[ViewCamera, ViewCamera]:
+    """The main and ultra-wide cameras at `scale` (the ultra-wide at `uw_scale` where given: a phone that bins
+    its main sensor to 16 MP still takes the ultra-wide at full size)."""
     main_spec = scaled_spec(profile.main, scale)
-    uw_spec = scaled_spec(profile.ultrawide, scale)
+    uw_spec = scaled_spec(profile.ultrawide, scale if uw_scale is None else uw_scale)
     r_main = tripod_rotation(rig.pitch_deg, rig.roll_deg)
     main = ViewCamera("main", main_spec.focal_px, main_spec.cx_px, main_spec.cy_px, main_spec.width_px,
                       main_spec.height_px, r_main, np.zeros(3), moved=False)

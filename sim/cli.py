@@ -61,9 +61,9 @@ def _knobs(args: argparse.Namespace) -> Knobs:
 def _pair_job(job: tuple) -> str:
     from applepheno.sim.pairs import make_pair
 
-    phone, seed, index, out, scale, knobs, capture_json, sensor_orientation, style = job
+    phone, seed, index, out, scale, knobs, capture_json, sensor_orientation, style, uw_scale = job
     return str(make_pair(load_profile(phone), seed, index, Path(out), scale, knobs, capture_json,
-                         sensor_orientation, style))
+                         sensor_orientation, style, uw_scale))
 
 
 def cmd_pairs(args: argparse.Namespace) -> int:
@@ -74,7 +74,7 @@ def cmd_pairs(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(args.phone, args.seed, i, str(out), args.scale, knobs, not args.no_capture_json,
-             args.sensor_orientation, args.style) for i in range(1, args.trees + 1)]
+             args.sensor_orientation, args.style, args.uw_scale) for i in range(1, args.trees + 1)]
     bar = tqdm(total=len(jobs), desc="sim pairs", unit="tree")
     if args.workers > 1:
         with mp.get_context("spawn").Pool(args.workers) as pool:
@@ -141,6 +141,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="output folder (gets tree_0001/, tree_0002/, ...)")
     p.add_argument("--scale", type=_positive_float, default=1.0,
                    help="linear resolution factor (0.25 = quarter-size, binned pixels)")
+    p.add_argument("--uw-scale", type=_positive_float, default=None,
+                   help="the ultra-wide's own factor (default: --scale); --scale 0.5 --uw-scale 1 is a phone that "
+                        "bins its main photo to 16 MP and keeps the ultra-wide at full size")
     p.add_argument("--no-capture-json", action="store_true", help="leave capture.json out")
     p.add_argument("--sensor-orientation", action="store_true",
                    help="store landscape sensor pixels with EXIF Orientation 6, as phones do")

@@ -48,6 +48,11 @@ class RenderedPair:
     frame_main: Frame
     frame_uw: Frame
     truth: dict
+    uw_scale: float | None = None  # the ultra-wide's own scale; None: `scale`
+
+    @property
+    def ultrawide_scale(self) -> float:
+        return self.scale if self.uw_scale is None else self.uw_scale
 
 
 def vfov_half_deg(spec: CameraSpec, landscape: bool = False) -> float:
@@ -65,10 +70,11 @@ def pair_scene(profile: PhoneProfile, seed: int | list[int], knobs: Knobs | None
     return make_scene(rng, knobs, seed=seed, vfov_half_deg=fit, distance_mm=distance_mm, style=style)
 
 
-def render_photos(profile: PhoneProfile, scene: Scene, scale: float = 1.0) -> RenderedPair:
+def render_photos(profile: PhoneProfile, scene: Scene, scale: float = 1.0,
+                  uw_scale: float | None = None) -> RenderedPair:
     """Both photos of one scene, with the realism knobs of the scene applied; `truth` left empty."""
     rig = scene.rig
-    main, uw = make_cameras(profile, rig, scale)
+    main, uw = make_cameras(profile, rig, scale, uw_scale)
     frame_main = render(scene, main)
     blur = scene.knobs.lens_blur_px
     main_rgb = sensor.add_noise(sensor.lens_blur(frame_main.rgb, blur), rig.noise_sigma, rig.noise_seed)
@@ -83,13 +89,16 @@ def render_photos(profile: PhoneProfile, scene: Scene, scale: float = 1.0) -> Re
         uw_rgb = frame_uw.rgb
     uw_rgb = sensor.ultrawide_tone(sensor.lens_blur(uw_rgb, blur), rig, scene.knobs.uw_vignetting)
     uw_rgb = sensor.add_noise(uw_rgb, rig.noise_sigma * 1.6, rig.noise_seed + 1)
-    return RenderedPair(scene, profile, scale, main, uw, main_rgb, uw_rgb, frame_main, frame_uw, {})
+    return RenderedPair(scene, profile, scale, main, uw, main_rgb, uw_rgb, frame_main, frame_uw, {}, uw_scale)
 
 
-def render_pair(profile: PhoneProfile, scene: Scene, scale: float = 1.0) -> RenderedPair:
+def render_pair(profile: PhoneProfile, scene: Scene, scale: float = 1.0,
+                uw_scale: float | None = None) -> RenderedPair:
     """Both photos of one orchard scene and its truth (the target tree's phenotypes, labels, cameras)."""
-    pair = render_photos(profile, scene, scale)
+    pair = render_photos(profile, scene, scale, uw_scale)
     pair.truth = scene_truth(scene, profile.name, pair.main_cam, pair.uw_cam, pair.frame_main, pair.frame_uw, scale)
+    if uw_scale is not None:
+        pair.truth["uw_scale"] = uw_scale
     return pair
 
 
@@ -148,7 +157,7 @@ def capture_dict(pair: RenderedPair) -> dict:
     prof, rig = pair.profile, pair.scene.rig
     r_ideal = camera2.R_C_FROM_D_IDEAL
     main_spec = scaled_spec(prof.main, pair.scale)
-    uw_spec = scaled_spec(prof.ultrawide, pair.scale)
+    uw_spec = scaled_spec(prof.ultrawide, pair.ultrawide_scale)
     main = camera2.camera_dict(pair.main_cam.intrinsics, r_ideal, np.zeros(3), (0.0,) * 5,
                                main_spec.pixel_size_um, main_spec.focal_mm)
     r_uw = misalignment(rig) @ r_ideal
@@ -177,7 +186,7 @@ def write_pair(pair: RenderedPair, out_dir: Path, capture_json: bool = True, sen
     out_dir.mkdir(parents=True, exist_ok=True)
     prof, rig = pair.profile, pair.scene.rig
     main_spec = scaled_spec(prof.main, pair.scale)
-    uw_spec = scaled_spec(prof.ultrawide, pair.scale)
+    uw_spec = scaled_spec(prof.ultrawide, pair.ultrawide_scale)
     exposure = 1.0 / 250.0 if pair.scene.light.sunny else 1.0 / 100.0
     # The ultra-wide photo is taken a moment after the main one (the paper replays touches).
     uw_time = _add_seconds(rig.datetime, 1)
@@ -250,7 +259,8 @@ def tree_seed(seed: int, index: int) -> list[int]:
 
 
 def make_pair(profile: PhoneProfile, seed: int, index: int, out_root: Path, scale: float, knobs: Knobs,
-              capture_json: bool, sensor_orientation: bool, style: str | Style = DEFAULT) -> Path:
+              capture_json: bool, sensor_orientation: bool, style: str | Style = DEFAULT,
+              uw_scale: float | None = None) -> Path:
     """Render and write tree folder `index`. `knobs` are used as given: style_knobs() gives a style's.
 
     `style="random"` draws each tree's look from its own seed (sim/randomise.py), with that look's camera
@@ -261,7 +271,7 @@ def make_pair(profile: PhoneProfile, seed: int, index: int, out_root: Path, scal
         style = draw_style(style_rng(tree_seed(seed, index)))
         knobs = style_knobs(style, knobs)
     scene = pair_scene(profile, tree_seed(seed, index), knobs, style=style)
-    pair = render_pair(profile, scene, scale)
+    pair = render_pair(profile, scene, scale, uw_scale)
     out = out_root / f"tree_{index:04d}"
     write_pair(pair, out, capture_json, sensor_orientation)
     return out

@@ -203,3 +203,23 @@ def test_ultrawide_is_darker_by_the_recorded_gain(pair_dir: Path) -> None:
     gain = truth["knobs"]["drawn"]["uw_gain"]
     assert gain < 0.9
     assert ratio == pytest.approx(gain, rel=0.12)
+
+
+def test_the_ultrawide_keeps_its_own_scale(tmp_path: Path) -> None:
+    """A phone that bins its main photo keeps the ultra-wide at full size: `uw_scale` sizes that photo alone,
+    and its EXIF, capture.json and truth say so, so the reader's intrinsics are the camera's."""
+    prof = load_profile("realme-gt-neo2")
+    both = make_pair(prof, 21, 1, tmp_path / "both", 0.04, Knobs(), True, False)
+    own = make_pair(prof, 21, 1, tmp_path / "own", 0.04, Knobs(), True, False, uw_scale=0.08)
+    with Image.open(both / "main.jpg") as a, Image.open(own / "main.jpg") as b:
+        assert a.size == b.size
+    with Image.open(both / "ultrawide.jpg") as a, Image.open(own / "ultrawide.jpg") as b:
+        assert abs(b.width - 2 * a.width) <= 1 and abs(b.height - 2 * a.height) <= 1  # each size rounds
+    truth = json.loads((own / "truth.json").read_text())
+    pair = read_pair(own)
+    assert pair.ultrawide.intrinsics.focal_px == pytest.approx(truth["camera"]["ultrawide"]["focal_px"], rel=1e-6)
+    cap = camera2.load_capture(own / "capture.json")
+    assert cap.ultrawide.intrinsics.focal_px == pytest.approx(truth["camera"]["ultrawide"]["focal_px"])
+    assert truth["uw_scale"] == 0.08
+    base = json.loads((both / "truth.json").read_text())
+    assert truth["camera"]["ultrawide"]["focal_px"] == pytest.approx(2 * base["camera"]["ultrawide"]["focal_px"])
