@@ -74,6 +74,11 @@ class PipelineOptions:
     # height does not follow, alone or with the top's first textured row (MeasureOptions.top_fine): on the test
     # trees it got worse on 3 of 4 sets (docs/experiments.md, "The top's first textured row")
     refine_base: bool = False
+    # where the baseline runs across the photo (held in landscape), both ends of the height refined: the base
+    # on the pixels and the top's first textured row. In landscape the map's base sits low and adds to the
+    # height model's own bias, where in portrait it sits high and cancels it; on 20 fresh 64 MP scenes landscape
+    # height went 4.99 / 4.93 -> 4.30 / 3.94 % (docs/experiments.md, "The top's first textured row")
+    landscape_refined_ends: bool = True
     # the target is the tree whose stem stands nearest the middle of the view (measure/centre_stem.py):
     # a whole-tree box that misses that stem is moved onto it; False keeps the detector's box
     centre_stem: bool = True
@@ -467,7 +472,9 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
         for i, d in enumerate(detected)
     ]
     recentred = None
-    top_opts = TopOptions(fine=opts.measure.top_fine, edge_frac=opts.measure.top_edge_frac)
+    bx, by = cam.baseline_dir
+    refined_ends = opts.landscape_refined_ends and abs(bx) > abs(by)
+    top_opts = TopOptions(fine="edge" if refined_ends else opts.measure.top_fine, edge_frac=opts.measure.top_edge_frac)
     if opts.centre_stem:
         objects, recentred = recentre_target(objects, pair.main.intrinsics)
         if recentred is None and opts.measure.tree_top == "stereo":
@@ -506,7 +513,7 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     if opts.measure.tree_base == "stereo":
         objects, base_detail, ground = set_tree_base(objects, dense, vp, pair.main.intrinsics, offset_px,
                                                      posture=opts.ground_posture, refine_posture=opts.refine_posture,
-                                                     refine_base=opts.refine_base)
+                                                     refine_base=opts.refine_base or refined_ends)
     posture_from = None  # measure_height names capture.json's gravity "gravity"
     if down is None and ground is not None and ground.down is not None:
         down, posture_from = ground.down, "ground plane"

@@ -13,7 +13,7 @@ from applepheno.device.capture.orientation import photo_turn
 from applepheno.device.capture.pair import read_pair
 from applepheno.device.capture.profiles import load_profile
 from applepheno.device.detect.oracle import OracleDetector
-from applepheno.device.pipeline import run_pair
+from applepheno.device.pipeline import PipelineOptions, run_pair
 from applepheno.errors import UserError
 from applepheno.sim.pairs import make_pair
 from applepheno.sim.scene import Knobs
@@ -129,3 +129,17 @@ def test_real_landscape_photos_get_a_result_or_one_line(tmp_path):
     assert (pair.main.width_px, pair.main.height_px) == (600, 450)
     assert pair.baseline_mm[0] != 0 and pair.baseline_mm[1] == 0
     assert any("not the profile's main resolution" in w for w in pair.warnings)  # an app's small copy, scaled
+
+
+def test_landscape_refines_both_ends_of_the_height_and_portrait_does_not(landscape_pairs):
+    """Held in landscape, the base is read on the pixels and the top at its first textured row; in portrait
+    the map's base and the half-step top stay. Mutation caught: the rule applied by the baseline's vertical
+    component (portrait) or not at all."""
+    for name, folder in landscape_pairs.items():
+        height = run_pair(folder, OracleDetector(folder / "truth.json")).as_dict()["phenotypes"]["tree_height"]
+        landscape = name != "portrait"
+        assert height["top"]["row"] == ("edge" if landscape else "half-step"), name
+        assert height["base"]["plane_from"] in (("pixels",) if landscape else ("dense map",)), name
+    off = run_pair(landscape_pairs["left"], OracleDetector(landscape_pairs["left"] / "truth.json"),
+                   PipelineOptions(landscape_refined_ends=False)).as_dict()["phenotypes"]["tree_height"]
+    assert off["top"]["row"] == "half-step" and off["base"]["plane_from"] == "dense map"
