@@ -41,12 +41,13 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="depth for tree height: the trunk/graft matches (default) or the whole-tree box's match")
     parser.add_argument("--tree-top", choices=["stereo", "stereo-edge", "box"], default="stereo",
                         help="tree height's top: the first row of the whole-tree box at the stem's disparity "
-                             "(default), that row refined to the first textured row of its patches, or the box's "
-                             "own top")
+                             "(default; held in landscape, refined to the first textured row of its patches), that "
+                             "row refined however the phone was held, or the box's own top")
     parser.add_argument("--tree-base", choices=["stereo", "stereo-pixels", "box"], default="stereo",
                         help="tree height's bottom: where the stem meets the ground plane of the pair (default; the "
-                             "box's bottom where the disparities are too coarse), the same with the plane refined "
-                             "on the photos' pixels, or the whole-tree box's bottom")
+                             "box's bottom where the disparities are too coarse; held in landscape, the plane "
+                             "refined on the photos' pixels), that plane refined however the phone was held, or the "
+                             "whole-tree box's bottom")
     parser.add_argument("--no-depth-check", action="store_true",
                         help="keep parts of the target box that are not at the target tree's depth (by default they "
                              "are dropped, see the per-tree JSON's 'target')")
