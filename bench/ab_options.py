@@ -56,6 +56,8 @@ def _value(field: dataclasses.Field, text: str):
         return float(text)
     if "bool" in kind:
         return text.lower() in ("1", "true", "yes")
+    if kind == "int":
+        return int(text)
     return text
 
 

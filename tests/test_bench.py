@@ -342,3 +342,14 @@ def test_size_recall_sorts_detections_into_kinds():
     _count_kinds(gt, dets, kinds, misplaced)
     assert kinds == {"true positive": 2, "duplicate": 1, "misplaced": 1, "elsewhere": 1}
     assert np.allclose(misplaced, [(1.0, 10 / 30)])  # right across, a third along the stem
+
+
+def test_ab_variants_take_each_options_own_type():
+    """A variant's settings arrive as the options' types: a float, a bool, an int, a string, a range."""
+    from applepheno.bench.ab_options import parse_variant
+
+    name, opts = parse_variant("v:refine_base=True;top_fine=edge;top_edge_frac=0.05;fruit_neighbours=6;"
+                               "target_agree_range=0.7,1.7")
+    assert name == "v" and opts.refine_base is True and opts.measure.top_fine == "edge"
+    assert opts.measure.top_edge_frac == 0.05 and opts.measure.fruit_neighbours == 6
+    assert opts.target_agree_range == (0.7, 1.7)
