@@ -124,6 +124,33 @@ def test_canopy_median_overrules_a_mismatched_fruit():
         assert f.horizontal.value_mm == pytest.approx(75.0, rel=0.06)
 
 
+def test_a_canopy_of_noisy_matches_is_read_at_its_shared_depth():
+    # Each fruit's own match errs by ~4 % (smooth skin, the fruit moving between the exposures) while the
+    # fruit of a hedge-like canopy hang within +-60 mm of one depth (+-2 %). Where the matches scatter more
+    # than the canopy does, more neighbours give better sizes (five canopies of 24 fruit). Mutation caught:
+    # the default back to 4 neighbours, or the fruit's own match alone.
+    depth = 3000.0
+    trunk = leaning_section_box((0.0, 900.0, depth), 60.0, 30.0, 0.0)
+    canopies = []
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        objects = [obj(0, "trunk", trunk, depth - 15.0)]
+        for i in range(24):
+            x, y, z = rng.uniform(-700, 700), rng.uniform(-1500, -400), depth + rng.uniform(-60, 60)
+            match_mm = (z - 37.5) * (1 + rng.normal(0, 0.04))
+            objects.append(obj(i + 1, "fruit", sphere_box((x, y, z), 75.0, 75.0), match_mm))
+        canopies.append(objects)
+
+    def size_error_pct(opts):
+        return 100 * np.mean([abs(f.horizontal.value_mm / 75.0 - 1)
+                              for objects in canopies for f in measure_tree(objects, CAM, opts).fruits])
+
+    own = size_error_pct(MeasureOptions(fruit_depth="own"))
+    four = size_error_pct(MeasureOptions(fruit_neighbours=4))
+    default = size_error_pct(MeasureOptions())
+    assert own > 2.5 and default < 0.85 * four < own, (own, four, default)
+
+
 def test_no_detections_gives_missing_flags():
     ph = measure_tree([], CAM)
     for v in (ph.trunk_diameter, ph.ground_diameter, ph.tree_height):

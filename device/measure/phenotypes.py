@@ -78,7 +78,11 @@ class MeasureOptions:
     # (device/measure/ground_contact.py); "box": the whole-tree box's bottom as detected
     tree_base: str = "stereo"
     canopy_halfdepth_mm: float = 800.0  # fruit this far in front of / behind the stem are mismatches
-    fruit_neighbours: int = 4
+    # A fruit takes the median depth of its own match and its nearest neighbours' (canopy_fruit_depths). One
+    # fruit's match errs by 3-4 % of depth, half of it the fruit moving between the two exposures; the
+    # canopy's depths vary less. On the tuning sets 16 neighbours beat 4 by 0.4-1.6 points of fruit MAPE on
+    # all six and came within 0.3 of 32 or all (docs/experiments.md, "What keeps landscape from portrait")
+    fruit_neighbours: int = 16
     # "outline": a fruit's diameters from the ellipse of its rim (device/measure/fruit_outline.py), the box
     # standing in, flagged, where no outline is found; "box": the detector box's width and height (the paper)
     fruit_size: str = "outline"
