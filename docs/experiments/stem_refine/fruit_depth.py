@@ -2,12 +2,13 @@
 truth, for the still scenes (still.sh), the usual landscape twin and a second portrait photo. From the
 repository root: python docs/experiments/stem_refine/fruit_depth.py"""
 
-import json
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from applepheno.device.measure import results as res
+sys.path.insert(0, str(Path(__file__).parent))
+from fruit_twins import matched_fruit  # noqa: E402
 
 PAIRS = Path("runs/landscape_9605/pairs")
 RUNS = (("o_still-portrait", "still-portrait", "o_still-left", "still-left"),
@@ -17,20 +18,11 @@ RUNS = (("o_still-portrait", "still-portrait", "o_still-left", "still-left"),
 
 def load(run: str, hold: str) -> dict:
     """(tree, simulator fruit id) -> (size mm, depth mm, the truth's near-surface depth mm, true size mm)."""
-    out, truth = {}, {}
-    for r in res.read_csv(Path("runs/s9605") / run / "landscape" / "results_fruits.csv"):
-        if r["flag"] != "measured":
-            continue
-        t = r["tree"]
-        if t not in truth:
-            fruits = json.loads((PAIRS / hold / t / "truth.json").read_text())["fruits"]
-            truth[t] = [f for f in fruits if f.get("box")]
-        box = np.array([float(r[k]) for k in ("x1", "y1", "x2", "y2")])
-        best = min(truth[t], key=lambda f: np.abs(np.array(f["box"]) - box).max())
-        if np.abs(np.array(best["box"]) - box).max() < 2:
-            size = best["horizontal_diameter_mm"]
-            out[(t, best["id"])] = (float(r["horizontal_mm"]), float(r["depth_mm"]), best["center_mm"][2] - size / 2,
-                                    size)
+    out = {}
+    for key, (r, f) in matched_fruit(Path("runs/s9605") / run / "landscape" / "results_fruits.csv",
+                                     PAIRS / hold).items():
+        size = f["horizontal_diameter_mm"]
+        out[key] = (float(r["horizontal_mm"]), float(r["depth_mm"]), f["center_mm"][2] - size / 2, size)
     return out
 
 

@@ -17,21 +17,28 @@ from applepheno.device.measure import results as res
 TWINS = ("portrait-again", "landscape-left", "landscape-right")
 
 
-def fruit_by_id(csv: Path, pairs: Path) -> dict[str, dict[int, float]]:
-    """tree -> {simulator fruit id: measured horizontal diameter}, for fruit flagged measured."""
-    out: dict[str, dict[int, float]] = defaultdict(dict)
-    truth = {}
+def matched_fruit(csv: Path, pairs: Path) -> dict[tuple[str, int], tuple[dict, dict]]:
+    """(tree, simulator fruit id) -> (the CSV row, the truth's fruit), for fruit flagged measured whose box
+    is the simulator's own to 2 px (true boxes)."""
+    out, truth = {}, {}
     for r in res.read_csv(csv):
         if r["flag"] != "measured" or not r.get("horizontal_mm"):
             continue
         t = r["tree"]
         if t not in truth:
-            truth[t] = json.loads((pairs / t / "truth.json").read_text())["fruits"]
+            truth[t] = [f for f in json.loads((pairs / t / "truth.json").read_text())["fruits"] if f.get("box")]
         box = np.array([float(r[k]) for k in ("x1", "y1", "x2", "y2")])
-        seen = [f for f in truth[t] if f.get("box") is not None]
-        best = min(seen, key=lambda f: np.abs(np.array(f["box"]) - box).max())
+        best = min(truth[t], key=lambda f: np.abs(np.array(f["box"]) - box).max())
         if np.abs(np.array(best["box"]) - box).max() < 2.0:
-            out[t][best["id"]] = float(r["horizontal_mm"])
+            out[(t, best["id"])] = (r, best)
+    return out
+
+
+def fruit_by_id(csv: Path, pairs: Path) -> dict[str, dict[int, float]]:
+    """tree -> {simulator fruit id: measured horizontal diameter}."""
+    out: dict[str, dict[int, float]] = defaultdict(dict)
+    for (t, i), (r, _) in matched_fruit(csv, pairs).items():
+        out[t][i] = float(r["horizontal_mm"])
     return out
 
 
