@@ -178,3 +178,19 @@ def test_the_photos_pixels_undo_a_map_whose_row_slope_is_wrong():
     assert refined.reason is None
     assert refined.pitch_deg == pytest.approx(6.0, abs=0.5) and refined.roll_deg == pytest.approx(-2.0, abs=0.5)
     assert refined.camera_height_mm == pytest.approx(height, rel=0.03)
+
+
+def test_the_plane_fit_is_least_squares():
+    # Mutations caught: an intercept left at the centred cells' mean, or sums taken in float32 (2.6e-4 px off
+    # here): the 3x3 solve stands in for lstsq and must give its plane to far below a px.
+    from applepheno.device.measure.ground_contact import _plane_lsq
+
+    rng = np.random.default_rng(5)
+    n = 20000
+    x, y = rng.uniform(0, 4000, n), rng.uniform(3000, 5000, n)
+    v = 0.0013 * x + 0.0107 * y - 21.0 + rng.normal(0, 0.6, n)
+    ref, *_ = np.linalg.lstsq(np.column_stack([x, y, np.ones(n)]), v, rcond=None)
+    assert np.allclose(_plane_lsq(x, y, v), ref, rtol=0, atol=1e-9)
+    # cells on one row give no row slope to solve for: the minimum-norm plane, not an exception
+    a, b, c = _plane_lsq(np.arange(300.0), np.full(300, 7.0), 0.1 * np.arange(300.0))
+    assert abs(a - 0.1) < 1e-9 and abs(b * 7.0 + c) < 1e-9

@@ -5,6 +5,7 @@ Each test names the mutation of the rule that makes it fail.
 
 import cv2
 import numpy as np
+import pytest
 
 from applepheno.device.measure.refine import stem_width
 
@@ -106,3 +107,27 @@ def test_without_a_graft_the_trunk_is_the_median_of_the_lowest_boxes():
     median = read_stem_edges(vp, objects, cam, MeasureOptions(trunk_without_graft="median3"))
     assert median.trunk_width_px is not None and abs(median.trunk_width_px - 37.0) < 1.0
     assert median.trunk_probe.y_px < 215  # read on a box of the trunk, not on the union
+
+
+def test_a_stem_reads_the_same_wherever_it_sits_in_the_photo():
+    # Mutations caught: the band cut from the photo without shifting the sampling maps by the cut's corner, or
+    # cut one column short of the last sample's right neighbour. Only the band is converted to float; it must
+    # read what the whole photo would.
+    img = stem_scene(23.4, seed=3)
+    big = np.zeros((300 + 61, 400 + 137, 3), np.uint8)
+    big[61:, 137:] = img
+    for lean in (0.0, 7.5):
+        a = stem_width(img, 201.3, 150.0, 23.0, 40.0, lean_deg=lean)
+        b = stem_width(big, 201.3 + 137, 150.0 + 61, 23.0, 40.0, lean_deg=lean)
+        assert a.ok and b.ok
+        assert a.center_x_px == pytest.approx(200.0, abs=0.15) and a.width_px == pytest.approx(23.4, abs=0.3)
+        assert b.width_px == pytest.approx(a.width_px, abs=1e-4)  # float32 maps round 201.3 and 338.3 apart
+        assert b.center_x_px == pytest.approx(a.center_x_px + 137, abs=1e-4)
+    # The band's last sample lies at x 225.6, so column 226 is its right neighbour: a photo that ends there
+    # reads as the whole one does, here with that column bright enough to be taken for the stem's edge.
+    grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    grey[:, 226] = 255
+    whole = stem_width(grey, 201.3, 150.0, 23.0, 40.0)
+    cut = stem_width(grey[:, :227], 201.3, 150.0, 23.0, 40.0)
+    assert whole.ok and cut.ok and cut.width_px == pytest.approx(whole.width_px, abs=1e-4)
+    assert not stem_width(grey[:, :226], 201.3, 150.0, 23.0, 40.0).ok  # one column less: refused

@@ -57,6 +57,20 @@ def ground_cells(dense: DenseDisparity, region_px: tuple[float, float, float, fl
     return xs[keep], ys[keep], d[keep]
 
 
+def _plane_lsq(x: np.ndarray, y: np.ndarray, v: np.ndarray) -> tuple[float, float, float]:
+    """Least-squares d = a x + b y + c by the 3x3 normal equations on centred coordinates: the same plane as
+    lstsq to ~1e-14 px, at a fraction of its cost on the 1e5-1e6 cells below a 64 MP tree."""
+    mx, my = float(x.mean()), float(y.mean())
+    xc, yc = x - mx, y - my
+    sxy = float(xc @ yc)
+    m = np.array([[float(xc @ xc), sxy], [sxy, float(yc @ yc)]])
+    if np.linalg.det(m) <= 1e-9 * (m[0, 0] * m[1, 1] + 1e-30):  # cells on one line: lstsq's minimum-norm plane
+        coef, *_ = np.linalg.lstsq(np.column_stack([x, y, np.ones_like(x)]), v, rcond=None)
+        return float(coef[0]), float(coef[1]), float(coef[2])
+    a, b = np.linalg.solve(m, [float(xc @ v), float(yc @ v)])
+    return float(a), float(b), float(v.mean() - a * mx - b * my)
+
+
 def _trimmed_plane(dense: DenseDisparity, region_px: tuple[float, float, float, float],
                    leave_out_x: tuple[float, float], inliers: list | None = None
                    ) -> tuple[tuple[float, float, float] | None, float | None, int]:
@@ -66,20 +80,20 @@ def _trimmed_plane(dense: DenseDisparity, region_px: tuple[float, float, float, 
     x, y, v = ground_cells(dense, region_px, leave_out_x)
     if v.size < MIN_CELLS:
         return None, None, int(v.size)
-    a = np.column_stack([x, y, np.ones_like(x)])
     sel = np.ones(v.size, bool)
     for _ in range(3):
-        coef, *_ = np.linalg.lstsq(a[sel], v[sel], rcond=None)
-        res = v - a @ coef
+        a, b, c = _plane_lsq(x[sel], y[sel], v[sel]) if not sel.all() else _plane_lsq(x, y, v)
+        res = v - (a * x + b * y + c)
         mad = float(np.median(np.abs(res[sel]))) + 1e-6
         sel = np.abs(res) < 2.5 * 1.4826 * mad
         if sel.sum() < MIN_CELLS:
             return None, None, int(sel.sum())
-    coef, *_ = np.linalg.lstsq(a[sel], v[sel], rcond=None)
-    rms = float(np.sqrt(np.mean((v[sel] - a[sel] @ coef) ** 2)))
+    xs, ys, vs = x[sel], y[sel], v[sel]
+    a, b, c = _plane_lsq(xs, ys, vs)
+    rms = float(np.sqrt(np.mean((vs - (a * xs + b * ys + c)) ** 2)))
     if inliers is not None:
-        inliers.extend((x[sel], y[sel]))
-    return (float(coef[0]), float(coef[1]), float(coef[2])), rms, int(sel.sum())
+        inliers.extend((xs, ys))
+    return (a, b, c), rms, int(sel.sum())
 
 
 def fit_ground_plane(dense: DenseDisparity, tree_box: tuple[float, float, float, float], stem_x_px: float,

@@ -75,9 +75,14 @@ def stem_width(image: np.ndarray, center_x_px: float, center_y_px: float, expect
     cx_rows = center_x_px - (ys - center_y_px) * t
     map_x = (cx_rows[:, None] + xs[None, :]).astype(np.float32)
     map_y = np.repeat(ys[:, None], len(xs), axis=1).astype(np.float32)
-    if map_x.min() < 0 or map_x.max() > w - 1:
+    x_lo, x_hi = float(map_x.min()), float(map_x.max())
+    if x_lo < 0 or x_hi > w - 1:
         return EdgeWidth(None, None, False, "stem too close to the image edge")
-    strip = cv2.remap(image.astype(np.float32), map_x, map_y, cv2.INTER_LINEAR)
+    # Only the band's own pixels are converted: the whole photo in float32 cost ~10 ms a probe at 12 MP.
+    # Shifting float32 map values by whole pixels is exact, so the samples are those of the full image.
+    c0, c1 = int(math.floor(x_lo)), min(w, int(math.floor(x_hi)) + 2)
+    crop = image[y0:y1, c0:c1].astype(np.float32)
+    strip = cv2.remap(crop, map_x - np.float32(c0), map_y - np.float32(y0), cv2.INTER_LINEAR)
     profile = strip.mean(axis=0)
     if profile.ndim == 2:
         profile = _stem_contrast(profile, xs, expected_width_px, half_span)
