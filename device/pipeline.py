@@ -13,7 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from applepheno.device.capture.pair import RecordedPair, load_images, read_pair
+from applepheno.device.capture.pair import RecordedPair, decoded_intrinsics, load_images, read_pair
 from applepheno.device.geometry import Intrinsics
 from applepheno.device.measure.centre_stem import one_stem, recentre_target, tree_from_stem
 from applepheno.device.measure.fruit_outline import trace_fruit
@@ -47,6 +47,8 @@ from applepheno.device.stereo.virtual_focal import (
     choose_jpeg_reduction,
     virtual_focal_fast,
     virtual_focal_paper,
+    virtual_intrinsics,
+    warp_ultrawide,
     working_focal_px,
 )
 
@@ -178,12 +180,13 @@ def _rectification(pair: RecordedPair, opts: PipelineOptions) -> tuple[np.ndarra
 
 
 def _virtual_pair(pair: RecordedPair, main_img, uw_img, main_dec, uw_dec, rotation, distortion,
-                  opts: PipelineOptions) -> VirtualPair:
+                  opts: PipelineOptions, uw_virtual: np.ndarray | None = None) -> VirtualPair:
     if opts.mode == "paper":
         return virtual_focal_paper(main_img, main_dec, uw_img, uw_dec, pair.baseline_mm, rotation, distortion)
     focal = working_focal_px(pair.main.intrinsics, pair.ultrawide.intrinsics, opts.upsample)
     return virtual_focal_fast(main_img, main_dec, uw_img, uw_dec, pair.baseline_mm, focal,
-                              main_native=pair.main.intrinsics, rotation=rotation, distortion=distortion)
+                              main_native=pair.main.intrinsics, rotation=rotation, distortion=distortion,
+                              uw_virtual=uw_virtual)
 
 
 def pair_consistency(detected: list[Detected], max_cross_mad_px: float = 1.5,
@@ -382,15 +385,35 @@ def set_tree_base(objects: list[ObjectDepth], dense: DenseDisparity | None, vp: 
     return [based if o is tree else o for o in objects], detail, ground
 
 
-def decode_pair(pair: RecordedPair, opts: PipelineOptions):
-    """Decode both photos, the main one as small as the working focal allows, the two in parallel."""
+def decode_pair(pair: RecordedPair, opts: PipelineOptions, rotation=None, distortion=None
+                ) -> tuple[np.ndarray, np.ndarray, Intrinsics, Intrinsics, np.ndarray | None]:
+    """Decode both photos, the main one as small as the working focal allows, the two in parallel.
+
+    The ultra-wide is small and decodes first; its thread then warps it into the virtual camera (with this
+    rotation and distortion), which the main photo's size fixes before it is decoded. That warp took ~80 ms
+    of a 64 MP tree with the second core idle. Returned fifth, or None in paper mode and for EXIF-only pairs
+    (whose ultra-wide focal may still be rescaled before the warp)."""
     if opts.mode == "paper":
-        main_reduce = 1
-    else:
-        focal = working_focal_px(pair.main.intrinsics, pair.ultrawide.intrinsics, opts.upsample)
-        target_w = pair.main.intrinsics.width_px * focal / pair.main.intrinsics.focal_px
-        main_reduce = choose_jpeg_reduction(pair.main.intrinsics.width_px, target_w)
-    return load_images(pair, main_reduce=main_reduce, uw_reduce=1, parallel=True)
+        return (*load_images(pair, main_reduce=1, uw_reduce=1, parallel=True), None)
+    focal = working_focal_px(pair.main.intrinsics, pair.ultrawide.intrinsics, opts.upsample)
+    target_w = pair.main.intrinsics.width_px * focal / pair.main.intrinsics.focal_px
+    main_reduce = choose_jpeg_reduction(pair.main.intrinsics.width_px, target_w)
+    if pair.source == "exif-only":
+        return (*load_images(pair, main_reduce=main_reduce, uw_reduce=1, parallel=True), None)
+    main_expected = decoded_intrinsics(pair.main, main_reduce)
+    virt = virtual_intrinsics(main_expected, focal)
+    # The warp keeps to its own core: OpenCV's pool of two would take turns with libjpeg on the other one.
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        main_img, uw_img, main_dec, uw_dec, uw_virtual = load_images(
+            pair, main_reduce=main_reduce, uw_reduce=1, parallel=True,
+            then_ultrawide=lambda img, intr: warp_ultrawide(img, intr, virt, rotation, distortion))
+    finally:
+        cv2.setNumThreads(threads)
+    if main_dec != main_expected:  # a file whose size disagrees with its metadata: warp it once decoded
+        uw_virtual = None
+    return main_img, uw_img, main_dec, uw_dec, uw_virtual
 
 
 def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOptions | None = None,
@@ -399,11 +422,11 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     pair = read_pair(pair_path, phone=phone, baseline_mm=baseline_mm)
-    main_img, uw_img, main_dec, uw_dec = decode_pair(pair, opts)
-    t1 = time.perf_counter()
-    timings["decode"] = (t1 - t0) * 1000
-
     rotation, distortion, rect = _rectification(pair, opts)
+    main_img, uw_img, main_dec, uw_dec, uw_virtual = decode_pair(pair, opts, rotation, distortion)
+    t1 = time.perf_counter()
+    timings["decode"] = (t1 - t0) * 1000  # with the ultra-wide's warp, done meanwhile on the other core
+
     calib_flag, vfsf_note = None, None
     # EXIF's 35 mm equivalents are whole millimetres: in EXIF-only mode the focal ratio comes from the
     # calibration's far scene when it has one, else from this pair's features (self-calibration).
@@ -413,7 +436,7 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
         pair, uw_dec = _rescale_ultrawide(pair, uw_dec, opts.calibration.uw_focal_scale)
         vfsf_note = (f"vfsf from the calibration: {pair.vfsf:.4f} +- "
                      f"{pair.vfsf * opts.calibration.uw_focal_scale_sigma:.4f} (EXIF {vfsf_exif:.4f})")
-    vp = _virtual_pair(pair, main_img, uw_img, main_dec, uw_dec, rotation, distortion, opts)
+    vp = _virtual_pair(pair, main_img, uw_img, main_dec, uw_dec, rotation, distortion, opts, uw_virtual)
     if opts.self_calibrate:
         from applepheno.device.stereo import calibration
 

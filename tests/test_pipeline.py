@@ -246,3 +246,20 @@ def test_overlay_and_evaluate(small_pairs, tmp_path, capsys):
     report = json.loads((tmp_path / "results_evaluation.json").read_text())
     assert report["trees"] == 2
     assert np.isfinite(report["table"]["tree_height"]["mape_pct"]) or report["table"]["tree_height"]["n"] == 0
+
+
+def test_the_ultrawide_warped_while_the_main_photo_decodes_is_the_one_warped_after(full_res_pair):
+    # Mutations caught: the early warp sized from the photo's metadata some other way than cv2.resize sizes the
+    # virtual main image (it is then refused and nothing is gained), or warped without the capture's rotation
+    # and distortion (a different image). The pipeline must see the same pixels either way.
+    from applepheno.device.capture.pair import read_pair
+    from applepheno.device.pipeline import PipelineOptions, _rectification, _virtual_pair, decode_pair
+
+    pair, opts = read_pair(full_res_pair), PipelineOptions()
+    rotation, distortion, _ = _rectification(pair, opts)
+    assert rotation is not None and distortion is not None
+    main_img, uw_img, main_dec, uw_dec, early = decode_pair(pair, opts, rotation, distortion)
+    assert early is not None
+    late = _virtual_pair(pair, main_img, uw_img, main_dec, uw_dec, rotation, distortion, opts)
+    assert early.shape == late.ultrawide.shape
+    assert np.array_equal(early, late.ultrawide)

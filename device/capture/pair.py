@@ -402,14 +402,31 @@ def _decode(cam: PairCamera, reduce: int) -> tuple[np.ndarray, Intrinsics]:
     return img, intr
 
 
-def load_images(pair: RecordedPair, main_reduce: int = 1, uw_reduce: int = 1, parallel: bool = False
-                ) -> tuple[np.ndarray, np.ndarray, Intrinsics, Intrinsics]:
-    """Decode both photos upright (optionally reduced) with the intrinsics of the decoded images."""
+def decoded_intrinsics(cam: PairCamera, reduce: int) -> Intrinsics:
+    """The intrinsics `_decode` will give for this reduction, known before decoding: libjpeg's DCT scaling
+    makes the image ceil(W / r) x ceil(H / r), whatever the orientation."""
+    intr = cam.intrinsics
+    return replace(intr.scaled(1.0 / reduce), width_px=-(-intr.width_px // reduce),
+                   height_px=-(-intr.height_px // reduce))
+
+
+def load_images(pair: RecordedPair, main_reduce: int = 1, uw_reduce: int = 1, parallel: bool = False,
+                then_ultrawide=None) -> tuple:
+    """Decode both photos upright (optionally reduced) with the intrinsics of the decoded images.
+
+    `then_ultrawide(uw_img, uw_intrinsics)`, when given, runs on the ultra-wide's thread right after its
+    decode (parallel only), while the larger main photo is still decoding; its result comes back fifth."""
     if parallel:  # libjpeg releases the GIL: two decodes on two cores
+        def ultrawide():
+            img, intr = _decode(pair.ultrawide, uw_reduce)
+            return img, intr, (then_ultrawide(img, intr) if then_ultrawide is not None else None)
+
         with ThreadPoolExecutor(2) as ex:
             fm = ex.submit(_decode, pair.main, main_reduce)
-            fu = ex.submit(_decode, pair.ultrawide, uw_reduce)
-            (main_img, main_intr), (uw_img, uw_intr) = fm.result(), fu.result()
+            fu = ex.submit(ultrawide)
+            (main_img, main_intr), (uw_img, uw_intr, extra) = fm.result(), fu.result()
+        if then_ultrawide is not None:
+            return main_img, uw_img, main_intr, uw_intr, extra
     else:
         main_img, main_intr = _decode(pair.main, main_reduce)
         uw_img, uw_intr = _decode(pair.ultrawide, uw_reduce)

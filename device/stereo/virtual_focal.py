@@ -120,14 +120,28 @@ def working_focal_px(main: Intrinsics, uw: Intrinsics, upsample: float = 2.0) ->
     return min(main.focal_px, uw.focal_px * upsample)
 
 
+def virtual_intrinsics(main_decoded: Intrinsics, focal_px: float) -> Intrinsics:
+    """The virtual camera that `virtual_focal_fast` makes from a main image with these intrinsics: its size is
+    cv2.resize's for the factor, each side times the factor rounded to the nearest integer (cvRound)."""
+    s_main = focal_px / main_decoded.focal_px
+    virt = main_decoded.scaled(s_main)
+    if abs(s_main - 1.0) < 1e-9:
+        return replace(virt, width_px=main_decoded.width_px, height_px=main_decoded.height_px)
+    return replace(virt, width_px=int(np.rint(main_decoded.width_px * s_main)),
+                   height_px=int(np.rint(main_decoded.height_px * s_main)))
+
+
 def virtual_focal_fast(main_img: np.ndarray, main_decoded: Intrinsics, uw_img: np.ndarray, uw: Intrinsics,
                        baseline_mm: tuple[float, float, float], focal_px: float,
                        main_native: Intrinsics | None = None, rotation: np.ndarray | None = None,
-                       distortion: tuple[float, ...] | None = None) -> VirtualPair:
+                       distortion: tuple[float, ...] | None = None,
+                       uw_virtual: np.ndarray | None = None) -> VirtualPair:
     """Fast mode: both photos brought to the common pixel focal `focal_px`.
 
     `main_img` may be a reduced decode; `main_decoded` are the intrinsics of that decoded image and
-    `main_native` those of the full-resolution photo (for mapping results back).
+    `main_native` those of the full-resolution photo (for mapping results back). `uw_virtual`: the
+    ultra-wide already warped into `virtual_intrinsics(main_decoded, focal_px)` with this rotation and
+    distortion (the pipeline does it while the main photo decodes); used when its size matches.
     """
     main_native = main_native or main_decoded
     s_main = focal_px / main_decoded.focal_px
@@ -140,7 +154,10 @@ def virtual_focal_fast(main_img: np.ndarray, main_decoded: Intrinsics, uw_img: n
         # dsize / size instead, shifting points by up to half a pixel from what `virt` says.
         main_v = cv2.resize(main_img, None, fx=s_main, fy=s_main, interpolation=interp)
         virt = replace(virt, width_px=main_v.shape[1], height_px=main_v.shape[0])
-    uw_v = warp_ultrawide(uw_img, uw, virt, rotation, distortion)
+    if uw_virtual is not None and uw_virtual.shape[:2] == main_v.shape[:2]:
+        uw_v = uw_virtual
+    else:
+        uw_v = warp_ultrawide(uw_img, uw, virt, rotation, distortion)
     cam = VirtualCamera(virt, tuple(baseline_mm), focal_px / main_native.focal_px, focal_px / uw.focal_px,
                         "fast", main_native)
     return VirtualPair(main_v, uw_v, cam)
