@@ -73,6 +73,11 @@ def main(argv: list[str] | None = None) -> int:
     two = TwoPassDetector(load_detector(sidecar, "ncnn", THREADS, VAL_CONF, VAL_IOU, passes="single"), settings)
     ort = load_detector(sidecar, "onnxruntime", THREADS, VAL_CONF, VAL_IOU, passes="single")
     rows = {"ncnn, one pass": [], "onnxruntime, one pass": [], "ncnn, two passes": []}
+    ort_two = None
+    if ort.free_input_shape:  # an export with `onnx_any_shape` (export ncnn --two-pass) runs both passes here too
+        ort_two = TwoPassDetector(load_detector(sidecar, "onnxruntime", THREADS, VAL_CONF, VAL_IOU, passes="single"),
+                                  settings)
+        rows["onnxruntime, two passes"] = []
     px_two = []
     images = split_images(a.data, a.split)[:a.images]
     for k, path in enumerate(images, 1):
@@ -80,6 +85,8 @@ def main(argv: list[str] | None = None) -> int:
         rows["ncnn, one pass"].append(_median_ms(single, img, a.rounds))
         rows["onnxruntime, one pass"].append(_median_ms(ort, img, a.rounds))
         rows["ncnn, two passes"].append(_median_ms(two, img, a.rounds))
+        if ort_two is not None:
+            rows["onnxruntime, two passes"].append(_median_ms(ort_two, img, a.rounds))
         px_two.append(sum(hh * ww for hh, ww in two.last_inputs))
         print(f"  {k}/{len(images)} {path.name}: " + ", ".join(f"{n} {v[-1]:.0f} ms" for n, v in rows.items()),
               file=sys.stderr)
@@ -96,14 +103,18 @@ def main(argv: list[str] | None = None) -> int:
              f"# {len(images)} images of {a.data} ({a.split}); two passes: {settings.as_dict()}",
              "", "| detection per tree | GFLOPs | ms, median | x floor | "
              + " | ".join(f"AP@0.5 {n}" for n in names) + " |", "|---" * (4 + len(names)) + "|"]
-    for label, gf, ap_r in (("ncnn, one pass", gf_one, ap_one), ("onnxruntime, one pass", gf_one, ap_one),
-                            ("ncnn, two passes", gf_two, ap_two)):
+    table = [("ncnn, one pass", gf_one, ap_one), ("onnxruntime, one pass", gf_one, ap_one),
+             ("ncnn, two passes", gf_two, ap_two)]
+    if ort_two is not None:
+        table.append(("onnxruntime, two passes", gf_two, ap_two))
+    for label, gf, ap_r in table:
         ms = statistics.median(rows[label])
         aps = " | ".join("-" if ap_r["ap50_per_class"][n] is None else f"{100 * ap_r['ap50_per_class'][n]:.1f}"
                          for n in names)
         lines.append(f"| {label} | {gf:.1f} | {ms:.0f} | {ms / floor_ms(gf * 1e9, rate):.2f} | {aps} |")
     lines += ["", "AP counts only the parts inside a labelled whole-tree box (onnxruntime's one pass is scored "
-              "as ncnn's: the same network, within a pixel); ms is the median over images of each image's median."]
+              "as ncnn's: the same network, within a pixel); ms is the median over images of each image's median, at "
+              f"the AP's confidence floor ({VAL_CONF}), where NMS has more boxes to sort than at the device's 0.25."]
     text = "\n".join(lines) + "\n"
     print(text)
     if a.out:

@@ -70,7 +70,8 @@ def run_ncnn(args: argparse.Namespace) -> int:
     from applepheno.export.build import export_ncnn
 
     hw = _imgsz(args.imgsz, args.weights)
-    sidecar = export_ncnn(args.weights, args.out, hw, fp16=args.fp16, with_pnnx=args.pnnx)
+    sidecar = export_ncnn(args.weights, args.out, hw, fp16=args.fp16, with_pnnx=args.pnnx,
+                          any_shape_onnx=bool(args.two_pass))
     if args.two_pass:
         from applepheno.device.detect.two_pass import TwoPassSettings, mark_sidecar
 
@@ -78,7 +79,8 @@ def run_ncnn(args: argparse.Namespace) -> int:
         mark_sidecar(sidecar, TwoPassSettings(region=args.two_pass, window_px=1280 if frame else 640))
     stem = sidecar.stem
     names = [f"{stem}.onnx", f"{stem}.param", f"{stem}.bin", f"{stem}.{'fp32' if args.fp16 else 'fp16'}.bin",
-             sidecar.name] + ([f"pnnx/{stem}.param", f"pnnx/{stem}.bin"] if args.pnnx else [])
+             sidecar.name] + ([f"{stem}.any.onnx"] if args.two_pass else []) + (
+             [f"pnnx/{stem}.param", f"pnnx/{stem}.bin"] if args.pnnx else [])
     print(f"wrote into {args.out}: {', '.join(names)}")
     return 0
 

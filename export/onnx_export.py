@@ -82,11 +82,14 @@ def load_model(checkpoint_or_model):
 
 
 def export_onnx(checkpoint_or_model, out_path: str | Path, imgsz: tuple[int, int] = (640, 640),
-                opset: int = DEFAULT_OPSET, simplify: bool = True, sidecar_files: dict[str, str] | None = None
-                ) -> Path:
+                opset: int = DEFAULT_OPSET, simplify: bool = True, sidecar_files: dict[str, str] | None = None,
+                any_shape: bool = False, sidecar: bool = True) -> Path:
     """Export a checkpoint (path) or a Model to ONNX at input size imgsz = (height, width); returns the path.
 
-    Writes `<stem>.yaml` beside it naming the ONNX file (plus any `sidecar_files` the caller adds).
+    Writes `<stem>.yaml` beside it naming the ONNX file (plus any `sidecar_files` the caller adds), unless
+    `sidecar` is False. `any_shape`: the input's height and width are symbolic, so onnxruntime takes any
+    multiple of the stride (the network is convolutional up to its raw heads; two-pass detection feeds it
+    two shapes). imgsz then only traces the graph.
     """
     import onnx
     import torch
@@ -103,8 +106,9 @@ def export_onnx(checkpoint_or_model, out_path: str | Path, imgsz: tuple[int, int
     dummy = torch.zeros(1, 3, *imgsz)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the legacy exporter's deprecation notice
+        dynamic = {INPUT_BLOB: {2: "height", 3: "width"}} if any_shape else None
         torch.onnx.export(model, (dummy,), str(out_path), input_names=[INPUT_BLOB], output_names=list(OUTPUT_BLOBS),
-                          opset_version=opset, dynamo=False, do_constant_folding=True)
+                          opset_version=opset, dynamo=False, do_constant_folding=True, dynamic_axes=dynamic)
     proto = onnx.load(str(out_path))
     if simplify:
         import onnxsim
@@ -116,7 +120,8 @@ def export_onnx(checkpoint_or_model, out_path: str | Path, imgsz: tuple[int, int
     proto.producer_name = "applepheno"
     onnx.checker.check_model(proto)
     onnx.save(proto, str(out_path))
-    write_sidecar(out_path.with_suffix(".yaml"), info, {"onnx": out_path.name, **(sidecar_files or {})})
+    if sidecar:
+        write_sidecar(out_path.with_suffix(".yaml"), info, {"onnx": out_path.name, **(sidecar_files or {})})
     return out_path
 
 

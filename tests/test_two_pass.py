@@ -120,3 +120,33 @@ def test_settings_travel_in_the_sidecar(tmp_path):
     (tmp_path / MODEL.name).write_text(yaml.safe_dump(meta))
     with pytest.raises(UserError, match="unknown key.*window"):
         load_detector(tmp_path / MODEL.name, "ncnn")
+
+
+def test_onnxruntime_runs_two_passes_from_the_exports_any_shape_onnx(tmp_path, photo):
+    # Mutations caught: the extra ONNX exported at a fixed shape (onnxruntime then refuses the view's 640x480),
+    # or the detector loading the sidecar's fixed `onnx` for a two-pass model (the same refusal). At both of
+    # the passes' shapes onnxruntime must compute ncnn's heads, from the same export.
+    import yaml
+
+    from applepheno.cli import main
+    from applepheno.train.model import Model, save_checkpoint
+
+    model = Model(variant="n", verbose=False, names=["fruit", "graft", "trunk", "whole_tree"])
+    ckpt = {"model_yaml": model.yaml, "state_dict": model.state_dict(), "names": model.names, "imgsz": 320,
+            "epoch": 0, "best_fitness": 0.0, "optimizer": None, "ema": None, "train_args": {}}
+    save_checkpoint(ckpt, tmp_path / "tiny.pt")
+    out = tmp_path / "export"
+    assert main(["export", "ncnn", "--weights", str(tmp_path / "tiny.pt"), "--out", str(out), "--imgsz", "320",
+                 "256", "--two-pass", "frame", "--fp32"]) == 0
+    meta = yaml.safe_load((out / "tiny.yaml").read_text())
+    assert meta["files"]["onnx_any_shape"] == "tiny.any.onnx" and meta["two_pass"]["region"] == "frame"
+    ort_two, ncnn_two = load_detector(out, "onnxruntime"), load_detector(out, "ncnn")
+    assert isinstance(ort_two, TwoPassDetector) and ort_two.base.free_input_shape
+    ort_two(photo), ncnn_two(photo)
+    assert ort_two.last_inputs == ncnn_two.last_inputs == [(640, 480), (1280, 960)]
+    rng = np.random.default_rng(0)
+    for hw in ort_two.last_inputs:
+        chw = rng.random((3, *hw), dtype=np.float32)
+        for a, b in zip(ort_two.base.run(chw), ncnn_two.base.run(chw)):
+            assert a.reshape(-1).shape == b.reshape(-1).shape
+            assert np.abs(a.reshape(-1) - b.reshape(-1)).max() <= 1e-3

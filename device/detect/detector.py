@@ -320,7 +320,9 @@ class OnnxRuntimeDetector(Detector):
         super().__init__(spec, threads, conf_thres, iou_thres)
         import onnxruntime as ort
 
-        path = onnx_path or spec.file("onnx")
+        # A two-pass model feeds the network two shapes: its export carries an ONNX with a free input shape.
+        any_shape = bool(spec.two_pass) and "onnx_any_shape" in spec.files
+        path = onnx_path or spec.file("onnx_any_shape" if any_shape else "onnx")
         so = ort.SessionOptions()
         so.intra_op_num_threads = self.threads
         so.inter_op_num_threads = 1
@@ -379,8 +381,9 @@ def load_detector(model_path: str | Path, backend: str = "ncnn", threads: int = 
     from applepheno.device.detect.two_pass import TwoPassDetector, TwoPassSettings
 
     if not det.free_input_shape:
-        raise UserError(f"{spec.sidecar}: a two-pass model needs a runtime that takes any input shape (ncnn or "
-                        f"opencv); this {backend} export is fixed at {spec.input_hw}")
+        raise UserError(f"{spec.sidecar}: a two-pass model needs a runtime that takes any input shape (ncnn, "
+                        f"opencv, or onnxruntime with the export's onnx_any_shape file); this {backend} export is "
+                        f"fixed at {spec.input_hw}")
     try:
         settings = TwoPassSettings.from_sidecar(spec.two_pass)
     except TypeError as exc:

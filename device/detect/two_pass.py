@@ -20,7 +20,7 @@ windows save little and lose fruit at the crown's edge; `region: frame` keeps on
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -130,12 +130,18 @@ class TwoPassDetector:
         h, w = image_bgr.shape[:2]
         long_, short = s.view_hw
         view_hw = (long_, short) if h >= w else (short, long_)
-        view = [d for d in base.detect(image_bgr, view_hw) if d.name in s.view_classes]
-        self.last_inputs = [view_hw]
-        trees = [d for d in view if d.name == "whole_tree"]
         scale = s.fine_long_px / max(h, w)  # fine px per original px
         fine = image_bgr if scale == 1 else cv2.resize(image_bgr, (round(w * scale), round(h * scale)),
                                                        interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
+        # The view is cut from the fine image when that is smaller than the photo: one resize of a 12 MP
+        # virtual photo (~30 ms on 2 cores) instead of two; its boxes come back in the photo's px.
+        if scale < 1:
+            view = [replace(d, box=tuple(v / scale for v in d.box))  # as the windows' boxes are mapped
+                    for d in base.detect(fine, view_hw) if d.name in s.view_classes]
+        else:
+            view = [d for d in base.detect(image_bgr, view_hw) if d.name in s.view_classes]
+        self.last_inputs = [view_hw]
+        trees = [d for d in view if d.name == "whole_tree"]
         # padded, centred, to the network's stride as a letterbox pads it: a side of 955 px is read whole
         ph, pw = (int(math.ceil(v / 32.0) * 32) for v in fine.shape[:2])
         oy, ox = (ph - fine.shape[0]) // 2, (pw - fine.shape[1]) // 2
