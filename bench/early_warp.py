@@ -26,10 +26,7 @@ STAGES = ("decode", "virtual_focal", "detect", "match", "dense", "measure", "tot
 
 def decode_after(pair, opts, rotation=None, distortion=None):
     """The decode as it was: both photos in parallel, no early warp."""
-    focal = P.working_focal_px(pair.main.intrinsics, pair.ultrawide.intrinsics, opts.upsample)
-    target_w = pair.main.intrinsics.width_px * focal / pair.main.intrinsics.focal_px
-    reduce = P.choose_jpeg_reduction(pair.main.intrinsics.width_px, target_w)
-    return (*load_images(pair, main_reduce=reduce, uw_reduce=1, parallel=True), None)
+    return (*load_images(pair, main_reduce=P.main_reduction(pair, opts), uw_reduce=1, parallel=True), None)
 
 
 def time_phone(pair_dir: Path, detector, rounds: int) -> dict[str, dict[str, float]]:

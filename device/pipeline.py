@@ -385,6 +385,16 @@ def set_tree_base(objects: list[ObjectDepth], dense: DenseDisparity | None, vp: 
     return [based if o is tree else o for o in objects], detail, ground
 
 
+def main_reduction(pair: RecordedPair, opts: PipelineOptions) -> int:
+    """The libjpeg reduction the main photo is decoded at: none in paper mode, else the largest that still
+    holds the working focal."""
+    if opts.mode == "paper":
+        return 1
+    focal = working_focal_px(pair.main.intrinsics, pair.ultrawide.intrinsics, opts.upsample)
+    target_w = pair.main.intrinsics.width_px * focal / pair.main.intrinsics.focal_px
+    return choose_jpeg_reduction(pair.main.intrinsics.width_px, target_w)
+
+
 def decode_pair(pair: RecordedPair, opts: PipelineOptions, rotation=None, distortion=None
                 ) -> tuple[np.ndarray, np.ndarray, Intrinsics, Intrinsics, np.ndarray | None]:
     """Decode both photos, the main one as small as the working focal allows, the two in parallel.
@@ -393,15 +403,12 @@ def decode_pair(pair: RecordedPair, opts: PipelineOptions, rotation=None, distor
     rotation and distortion), which the main photo's size fixes before it is decoded. That warp took ~80 ms
     of a 64 MP tree with the second core idle. Returned fifth, or None in paper mode and for EXIF-only pairs
     (whose ultra-wide focal may still be rescaled before the warp)."""
-    if opts.mode == "paper":
-        return (*load_images(pair, main_reduce=1, uw_reduce=1, parallel=True), None)
-    focal = working_focal_px(pair.main.intrinsics, pair.ultrawide.intrinsics, opts.upsample)
-    target_w = pair.main.intrinsics.width_px * focal / pair.main.intrinsics.focal_px
-    main_reduce = choose_jpeg_reduction(pair.main.intrinsics.width_px, target_w)
-    if pair.source == "exif-only":
+    main_reduce = main_reduction(pair, opts)
+    if opts.mode == "paper" or pair.source == "exif-only":
         return (*load_images(pair, main_reduce=main_reduce, uw_reduce=1, parallel=True), None)
     main_expected = decoded_intrinsics(pair.main, main_reduce)
-    virt = virtual_intrinsics(main_expected, focal)
+    virt = virtual_intrinsics(main_expected,
+                              working_focal_px(pair.main.intrinsics, pair.ultrawide.intrinsics, opts.upsample))
     # The warp keeps to its own core: OpenCV's pool of two would take turns with libjpeg on the other one.
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)

@@ -145,7 +145,7 @@ def virtual_focal_fast(main_img: np.ndarray, main_decoded: Intrinsics, uw_img: n
     """
     main_native = main_native or main_decoded
     s_main = focal_px / main_decoded.focal_px
-    virt = main_decoded.scaled(s_main)
+    virt = virtual_intrinsics(main_decoded, focal_px)
     if abs(s_main - 1.0) < 1e-9:
         main_v = main_img
     else:
