@@ -262,14 +262,23 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
             w = _probe_width(vp.main, probe, vp.camera)
         return w
 
+    def median_reading(probes) -> tuple[StemProbe | None, float | None]:
+        """The probe whose reading is the median of those that found an edge pair."""
+        read = sorted(((p, w) for p in probes if (w := read_trunk(p)) is not None), key=lambda pw: pw[1])
+        return read[len(read) // 2] if read else (None, None)
+
     trunk_w = None
     if trunk_probe is not None and not graft_probes and opts.trunk_without_graft == "median3":
-        read = sorted(((p, w) for p in trunk_probes_without_graft(objects, main_cam)
-                       if (w := read_trunk(p)) is not None), key=lambda pw: pw[1])
-        if read:
-            trunk_probe, trunk_w = read[len(read) // 2]
+        probe, trunk_w = median_reading(trunk_probes_without_graft(objects, main_cam))
+        trunk_probe = probe or trunk_probe
     if trunk_w is None and trunk_probe is not None:
-        trunk_w = read_trunk(trunk_probe)
+        if opts.trunk_probes > 1 and graft_probes:
+            # probes spread about the 10 cm mark
+            offsets = np.linspace(-opts.trunk_span_mm / 2, opts.trunk_span_mm / 2, opts.trunk_probes)
+            probe, trunk_w = median_reading(trunk_probe.moved_up(float(mm)) for mm in offsets)
+            trunk_probe = probe or trunk_probe
+        else:
+            trunk_w = read_trunk(trunk_probe)
     return StemEdges(trunk_w, trunk_probe, graft_w, graft_probe)
 
 

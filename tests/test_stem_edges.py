@@ -131,3 +131,32 @@ def test_a_stem_reads_the_same_wherever_it_sits_in_the_photo():
     cut = stem_width(grey[:, :227], 201.3, 150.0, 23.0, 40.0)
     assert whole.ok and cut.ok and cut.width_px == pytest.approx(whole.width_px, abs=1e-4)
     assert not stem_width(grey[:, :226], 201.3, 150.0, 23.0, 40.0).ok  # one column less: refused
+
+
+def test_the_trunk_read_at_several_heights_keeps_their_median():
+    # A bud or a wire at the 10 cm mark gives one probe a wrong edge pair; probes spread over 60 mm about the
+    # mark, and their median, do not follow it. Mutation caught: the middle probe's reading kept (as one probe
+    # does), or the widest of the probes.
+    from types import SimpleNamespace
+
+    from applepheno.device.geometry import Intrinsics
+    from applepheno.device.measure.phenotypes import MeasureOptions, ObjectDepth
+    from applepheno.device.pipeline import read_stem_edges
+
+    img = np.full((300, 400, 3), 170, np.uint8)
+    img[:220, 190:210] = 60  # the trunk, 20 px (20 mm at 1 m and a focal of 1000 px)
+    for y in range(220, 300):  # the union, widest (50 px) at row 250, where its box is centred
+        half = round(25 - 0.6 * abs(y - 250))
+        img[y, 200 - half:200 + half] = 60
+    img[140:161, 185:215] = 60  # a bud 10 cm above the union: 30 px across
+    cam = Intrinsics(1000.0, 200.0, 150.0, 400, 300)
+    objects = [ObjectDepth(0, "trunk", (186.0, 40.0, 214.0, 120.0), 0.8, 1000.0),
+               ObjectDepth(1, "trunk", (186.0, 120.0, 214.0, 210.0), 0.8, 1000.0),
+               ObjectDepth(2, "graft", (172.0, 220.0, 228.0, 280.0), 0.8, 1000.0)]
+    vp = SimpleNamespace(main=img, camera=_Identity())
+    one = read_stem_edges(vp, objects, cam, MeasureOptions(trunk_probes=1))
+    assert one.trunk_probe.y_px == pytest.approx(150.0, abs=1.0)  # 100 mm above the union's widest row
+    assert one.trunk_width_px == pytest.approx(30.0, abs=1.0)  # on the bud
+    five = read_stem_edges(vp, objects, cam, MeasureOptions(trunk_probes=5, trunk_span_mm=60.0))
+    assert five.trunk_width_px == pytest.approx(20.0, abs=1.0)
+    assert 120.0 <= five.trunk_probe.y_px <= 180.0  # one of the probes spread over 60 mm about the mark

@@ -13,7 +13,7 @@ Two places depart from the paper by default, each with the paper's recipe kept a
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -48,6 +48,12 @@ class MeasureOptions:
     graft_to_trunk_ratio: float = GRAFT_TO_TRUNK_RATIO
     stem_depth: bool = True  # trunk and graft at the median depth of all stem matches (not one box's own)
     trunk_height_mm: float = 100.0  # where the trunk diameter is read: this far above the graft (section 2.1)
+    # The trunk's edges read at this many probes spread over trunk_span_mm about that height, their median
+    # kept (1: one probe): one probe on a wire, a leaf or a bud reads a wrong pair of edges. Chosen on the
+    # tuning pairs: trunk MAPE lower on 16 of 18 tuning runs than with one probe, 5 over 60 mm against 7 over
+    # 60, 5 over 40 and 5 over 100 (docs/experiments.md, "The trunk read at five heights").
+    trunk_probes: int = 5
+    trunk_span_mm: float = 60.0
     edges: bool = True  # read the trunk's width from its silhouette edges when the pipeline provides them
     # Where the stem's edges are sought in colour (measure/refine.py): "fallback" reads the trunk in grey and
     # in colour only where grey finds no edge pair; "trunk" reads the trunk in colour, "both" the union too,
@@ -183,6 +189,11 @@ class StemProbe:
     band_px: float
     lean_deg: float
     lean_sign: float  # +1: the stem's top leans to +x
+    up_px_per_mm: tuple[float, float] = (0.0, 0.0)  # image step of 1 mm up the stem (x, y); 0: not known
+
+    def moved_up(self, mm: float) -> StemProbe:
+        dx, dy = self.up_px_per_mm
+        return replace(self, x_px=self.x_px + mm * dx, y_px=self.y_px + mm * dy)
 
 
 @dataclass(frozen=True)
@@ -282,17 +293,18 @@ def stem_probes(objects: list[ObjectDepth], cam: Intrinsics,
     trunk_probe = None
     if trunks and depth is not None:
         order = sorted(trunks, key=lambda t: t.box[3], reverse=True)
+        px_per_mm = cam.focal_px / depth
+        up = (sign * px_per_mm * math.sin(a), -px_per_mm * math.cos(a))
         if graft is not None:
-            up_px = opts.trunk_height_mm * cam.focal_px / depth
             gx, gy = graft.center
-            x, y = gx + sign * up_px * math.sin(a), gy - up_px * math.cos(a)
+            x, y = gx + opts.trunk_height_mm * up[0], gy + opts.trunk_height_mm * up[1]
         else:
             x, y = order[0].center
         # The expected width sets the edge search window: take it from the trunk boxes at the probe's row
         # (the lowest box often takes in the graft union's bulge and would double the window).
         at_row = [t for t in trunks if t.box[1] <= y <= t.box[3]] or order[:1]
-        trunk_probe = _trunk_probe(x, y, float(np.median([trunk_diameter_from_box(t.width, t.height, lean)
-                                                          for t in at_row])), lean, sign)
+        trunk_probe = replace(_trunk_probe(x, y, float(np.median([trunk_diameter_from_box(t.width, t.height, lean)
+                                                                  for t in at_row])), lean, sign), up_px_per_mm=up)
     graft_probes = []
     if graft is not None:
         gx, gy = graft.center
