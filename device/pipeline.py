@@ -268,9 +268,10 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
         return read[len(read) // 2] if read else (None, None)
 
     trunk_w = None
+    boxes_probe, boxes_w = (median_reading(trunk_probes_without_graft(objects, main_cam))
+                            if trunk_probe is not None else (None, None))
     if trunk_probe is not None and not graft_probes and opts.trunk_without_graft == "median3":
-        probe, trunk_w = median_reading(trunk_probes_without_graft(objects, main_cam))
-        trunk_probe = probe or trunk_probe
+        trunk_probe, trunk_w = boxes_probe or trunk_probe, boxes_w
     if trunk_w is None and trunk_probe is not None:
         if opts.trunk_probes > 1 and graft_probes:
             # probes spread about the 10 cm mark
@@ -279,7 +280,7 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
             trunk_probe = probe or trunk_probe
         else:
             trunk_w = read_trunk(trunk_probe)
-    return StemEdges(trunk_w, trunk_probe, graft_w, graft_probe)
+    return StemEdges(trunk_w, trunk_probe, graft_w, graft_probe, boxes_w, boxes_probe)
 
 
 def trim_tree_top(objects: list[ObjectDepth], vp: VirtualPair, main_cam: Intrinsics,

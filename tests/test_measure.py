@@ -282,3 +282,30 @@ def test_round_crown_top_read_on_the_tangent_plane(eye_mm):
     sphere = measure_tree(objects, CAM, MeasureOptions(crown_roundness=1.0), down=down).tree_height.value_mm
     assert plane > height + 20.0  # the stem's plane alone reads the crown tall, from below and from above
     assert sphere == pytest.approx(height, abs=3.0)
+
+
+def test_a_trunk_failing_the_union_check_is_read_again_at_its_boxes():
+    # The trunk's reading above the union fails the check against it (a flare, a bud): its reading at the
+    # lowest trunk boxes stands when that one passes, and union / 2.18 only when it fails too. Mutations
+    # caught: no second reading (the ratio always stands in), or the second reading kept unchecked.
+    from applepheno.device.measure.phenotypes import StemEdges, StemProbe
+
+    cam = Intrinsics(3000.0, 1499.5, 1999.5, 3000, 4000)
+    above, at_boxes = StemProbe(1500.0, 2900.0, 50.0, 40.0, 0.0, 1.0), StemProbe(1500.0, 2700.0, 50.0, 40.0, 0.0, 1.0)
+    depth = 3000.0
+    objects = [obj(0, "graft", (1450, 3000, 1550, 3150), depth),  # a 100 px union
+               obj(1, "trunk", (1475, 2700, 1525, 2850), depth),
+               obj(2, "trunk", (1475, 2550, 1525, 2700), depth)]
+
+    def trunk(boxes_px, reread=True):
+        edges = StemEdges(70.0, above, 100.0, None, boxes_px, at_boxes)  # 70 px above the union: 0.7 x it
+        return measure_tree(objects, cam, MeasureOptions(trunk_reread=reread), edges=edges).trunk_diameter
+
+    union_mm = measure_tree(objects, cam, edges=StemEdges(45.0, above, 100.0, None)).ground_diameter.value_mm
+    again = trunk(45.0)
+    assert again.flag == "measured" and again.detail["method"] == "silhouette edges at the lowest trunk boxes"
+    assert again.value_mm == pytest.approx(0.45 * union_mm, rel=0.01)
+    assert trunk(45.0, reread=False).flag.startswith("fallback:graft/2.18")
+    failed = trunk(90.0)  # the second reading is as wide as the union too
+    assert failed.flag.startswith("fallback:graft/2.18")
+    assert failed.value_mm == pytest.approx(union_mm / 2.18)

@@ -70,6 +70,10 @@ class MeasureOptions:
     # the box) or "narrower" of the two. Both err wide with a detector (box slack; clutter beside the stem),
     # so the narrower one is the better reading: on 30 tuning trees 9.2 % MAPE against 12.4 (box), 16.4 (edges).
     graft_width: str = "narrower"
+    # A trunk read outside trunk_graft_ratio_range of the union is read again at its lowest boxes' centres;
+    # that reading stands when it passes the same check, and union / graft_to_trunk_ratio only when it does not.
+    # Trunk MAPE lower on 14 of 18 tuning runs (docs/experiments.md, "The trunk read at five heights").
+    trunk_reread: bool = True
     # trunk / graft outside this is a misread trunk (the paper: graft ~ 2.18 x trunk, i.e. 1.75-2.7 allowed)
     trunk_graft_ratio_range: tuple[float, float] = (0.37, 0.57)
     fruit_depth: str = "canopy"  # or "own" (the paper: each fruit its own match, else the nearest object's)
@@ -204,6 +208,10 @@ class StemEdges:
     trunk_probe: StemProbe | None
     graft_width_px: float | None
     graft_probe: StemProbe | None
+    # the trunk read at its lowest boxes' centres instead of above the union: a second reading for a trunk
+    # whose first fails the check against the union
+    trunk_boxes_width_px: float | None = None
+    trunk_boxes_probe: StemProbe | None = None
 
 
 def nearest_depth(obj: ObjectDepth, others: list[ObjectDepth],
@@ -546,9 +554,20 @@ def measure_tree(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptio
     ratio = opts.graft_to_trunk_ratio
     lo, hi = opts.trunk_graft_ratio_range
     if trunk.value_mm is not None and graft.value_mm is not None and not lo <= trunk.value_mm / graft.value_mm <= hi:
-        # A trunk as wide as its graft union (or a sliver of it) was misread; section 2.7's rule stands in.
-        trunk = Value(graft.value_mm / ratio, f"fallback:graft/{ratio} (trunk read {trunk.value_mm:.0f} mm)",
-                      graft.depth_mm, graft.depth_source)
+        # A trunk as wide as its graft union (or a sliver of it) was misread: read again elsewhere on the stem,
+        # and where that fails too, section 2.7's rule stands in.
+        again = None
+        if opts.trunk_reread and edges is not None and edges.trunk_boxes_width_px is not None:
+            again, _ = measure_trunk(trunks, objects, cam, opts, replace(
+                edges, trunk_width_px=edges.trunk_boxes_width_px, trunk_probe=edges.trunk_boxes_probe))
+            if again.value_mm is not None and lo <= again.value_mm / graft.value_mm <= hi:
+                again.detail.update(method="silhouette edges at the lowest trunk boxes",
+                                    reread=f"the reading above the union, {trunk.value_mm:.0f} mm, failed the "
+                                           "check against the union")
+            else:
+                again = None
+        trunk = again or Value(graft.value_mm / ratio, f"fallback:graft/{ratio} (trunk read {trunk.value_mm:.0f} mm)",
+                               graft.depth_mm, graft.depth_source)
     if trunk.value_mm is None and graft.value_mm is not None:
         trunk = Value(graft.value_mm / ratio, f"fallback:graft/{ratio}", graft.depth_mm, graft.depth_source)
     if graft.value_mm is None and trunk.value_mm is not None:
