@@ -72,7 +72,7 @@ class MeasureOptions:
     graft_width: str = "narrower"
     # A trunk read outside trunk_graft_ratio_range of the union is read again at its lowest boxes' centres;
     # that reading stands when it passes the same check, and union / graft_to_trunk_ratio only when it does not.
-    # Trunk MAPE lower on 14 of 18 tuning runs (docs/experiments.md, "The trunk read at five heights").
+    # Trunk MAPE lower on 14 of 18 tuning runs (docs/experiments.md, "The trunk read again at its boxes").
     trunk_reread: bool = True
     # trunk / graft outside this is a misread trunk (the paper: graft ~ 2.18 x trunk, i.e. 1.75-2.7 allowed)
     trunk_graft_ratio_range: tuple[float, float] = (0.37, 0.57)
