@@ -262,9 +262,12 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
             w = _probe_width(vp.main, probe, vp.camera)
         return w
 
+    found: list[float] = []
+
     def median_reading(probes) -> tuple[StemProbe | None, float | None]:
         """The probe whose reading is the median of those that found an edge pair."""
         read = sorted(((p, w) for p in probes if (w := read_trunk(p)) is not None), key=lambda pw: pw[1])
+        found[:] = [w for _, w in read]
         return read[len(read) // 2] if read else (None, None)
 
     trunk_w = None
@@ -278,9 +281,13 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
             offsets = np.linspace(-opts.trunk_span_mm / 2, opts.trunk_span_mm / 2, opts.trunk_probes)
             probe, trunk_w = median_reading(trunk_probe.moved_up(float(mm)) for mm in offsets)
             trunk_probe = probe or trunk_probe
+            reads = len(found)
         else:
             trunk_w = read_trunk(trunk_probe)
-    return StemEdges(trunk_w, trunk_probe, graft_w, graft_probe, boxes_w, boxes_probe)
+            reads = int(trunk_w is not None)
+    else:
+        reads = len(found)
+    return StemEdges(trunk_w, trunk_probe, graft_w, graft_probe, boxes_w, boxes_probe, reads)
 
 
 def trim_tree_top(objects: list[ObjectDepth], vp: VirtualPair, main_cam: Intrinsics,

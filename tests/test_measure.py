@@ -309,3 +309,35 @@ def test_a_trunk_failing_the_union_check_is_read_again_at_its_boxes():
     failed = trunk(90.0)  # the second reading is as wide as the union too
     assert failed.flag.startswith("fallback:graft/2.18")
     assert failed.value_mm == pytest.approx(union_mm / 2.18)
+
+
+def test_a_trunk_read_alike_at_two_heights_stands_outside_the_papers_ratio():
+    # A union only 1.5 x its trunk (the paper's 2.18 varies with the stage): the reading above the union and
+    # the one at the trunk boxes both fail the 0.37-0.57 check, and agree. The first stands, measured. Union /
+    # 2.18 still stands in where they disagree, where the trunk is nearly as wide as its union, where fewer
+    # than 3 of the 5 probes found edges, or where the boxes are far narrower. Mutations caught, one per
+    # case: no agreement asked, no range, no count of probes, no box check, the second reading kept instead.
+    from applepheno.device.measure.phenotypes import StemEdges, StemProbe
+
+    cam = Intrinsics(3000.0, 1499.5, 1999.5, 3000, 4000)
+    objects = [obj(0, "graft", (1450, 3000, 1550, 3150), 3000.0),  # a 100 px union
+               obj(1, "trunk", (1465, 2700, 1535, 2850), 3000.0),
+               obj(2, "trunk", (1465, 2550, 1535, 2700), 3000.0)]
+
+    def trunk(first_px, boxes_px, reads=5, box_px=70.0, o=None):
+        above = StemProbe(1500.0, 2900.0, box_px, 40.0, 0.0, 1.0)
+        at_boxes = StemProbe(1500.0, 2700.0, box_px, 40.0, 0.0, 1.0)
+        edges = StemEdges(first_px, above, 100.0, None, boxes_px, at_boxes, reads)
+        return measure_tree(objects, cam, o or MeasureOptions(), edges=edges).trunk_diameter
+
+    probe = StemProbe(1500.0, 2900.0, 70.0, 40.0, 0.0, 1.0)
+    union_mm = measure_tree(objects, cam, edges=StemEdges(45.0, probe, 100.0, None)).ground_diameter.value_mm
+    alike = trunk(66.0, 63.0)
+    assert alike.flag == "measured" and "confirmed" in alike.detail
+    assert alike.value_mm == pytest.approx(0.66 * union_mm, rel=0.01)
+    fallback = pytest.approx(union_mm / 2.18)
+    assert trunk(66.0, 63.0, o=MeasureOptions(trunk_confirm_tol=None)).value_mm == fallback  # the rule off
+    assert trunk(66.0, 78.0).value_mm == fallback  # 18 % apart: one of them is misread
+    assert trunk(85.0, 84.0).value_mm == fallback  # alike, but 0.85 of the union
+    assert trunk(66.0, 63.0, reads=2).value_mm == fallback  # two probes of five found edges
+    assert trunk(66.0, 63.0, box_px=50.0).value_mm == fallback  # the boxes say 50 px

@@ -160,3 +160,4 @@ def test_the_trunk_read_at_several_heights_keeps_their_median():
     five = read_stem_edges(vp, objects, cam, MeasureOptions(trunk_probes=5, trunk_span_mm=60.0))
     assert five.trunk_width_px == pytest.approx(20.0, abs=1.0)
     assert 120.0 <= five.trunk_probe.y_px <= 180.0  # one of the probes spread over 60 mm about the mark
+    assert (one.trunk_reads, five.trunk_reads) == (1, 5)  # how many probes found an edge pair

@@ -76,6 +76,15 @@ class MeasureOptions:
     trunk_reread: bool = True
     # trunk / graft outside this is a misread trunk (the paper: graft ~ 2.18 x trunk, i.e. 1.75-2.7 allowed)
     trunk_graft_ratio_range: tuple[float, float] = (0.37, 0.57)
+    # Both readings failing that check but agreeing within trunk_confirm_tol are a union of another shape (the
+    # paper: 2.18 varies with the stage), so the first stands where trunk / union is in trunk_confirm_range,
+    # trunk_confirm_min_reads probes found edges and the boxes' width is within trunk_confirm_box_tol. Tuning:
+    # trunk better on 10 of 18 runs, worse on 2; the test sets lost more than they gained (docs/experiments.md,
+    # "A trunk read alike at two heights").
+    trunk_confirm_tol: float | None = 0.10
+    trunk_confirm_range: tuple[float, float] = (0.3, 0.8)
+    trunk_confirm_min_reads: int = 3
+    trunk_confirm_box_tol: float | None = 0.25
     fruit_depth: str = "canopy"  # or "own" (the paper: each fruit its own match, else the nearest object's)
     tree_top: str = "stereo"  # or "box": the whole-tree box's top as detected (device/measure/tree_top.py)
     # The stereo top's row within the scan's half step (TopOptions.fine): "" keeps the half-step row; "edge",
@@ -212,6 +221,7 @@ class StemEdges:
     # whose first fails the check against the union
     trunk_boxes_width_px: float | None = None
     trunk_boxes_probe: StemProbe | None = None
+    trunk_reads: int = 1  # how many of the trunk's probes found an edge pair
 
 
 def nearest_depth(obj: ObjectDepth, others: list[ObjectDepth],
@@ -540,6 +550,19 @@ def select_target(objects: list[ObjectDepth], cam: Intrinsics) -> list[ObjectDep
                                                 and x1 <= o.center[0] <= x2 and y1 <= o.center[1] <= y2)]
 
 
+def _confirmed(first_mm: float, second: Value, union_mm: float, edges: StemEdges, opts: MeasureOptions) -> bool:
+    """Two trunk readings at different heights that agree, from enough probes, near the boxes' width, at a
+    trunk / union ratio a tree can have."""
+    p, tol, box_tol = edges.trunk_probe, opts.trunk_confirm_tol, opts.trunk_confirm_box_tol
+    if (tol is None or second.value_mm is None or p is None or edges.trunk_width_px is None
+            or edges.trunk_reads < opts.trunk_confirm_min_reads):
+        return False
+    lo, hi = opts.trunk_confirm_range
+    return (abs(first_mm / second.value_mm - 1) <= tol and lo <= first_mm / union_mm <= hi
+            and lo <= second.value_mm / union_mm <= hi
+            and (box_tol is None or abs(edges.trunk_width_px / p.expected_width_px - 1) <= box_tol))
+
+
 def measure_tree(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptions | None = None,
                  down: np.ndarray | None = None, edges: StemEdges | None = None,
                  outlines: dict[int, FruitOutline] | None = None) -> Phenotypes:
@@ -558,14 +581,17 @@ def measure_tree(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptio
         # and where that fails too, section 2.7's rule stands in.
         again = None
         if opts.trunk_reread and edges is not None and edges.trunk_boxes_width_px is not None:
-            again, _ = measure_trunk(trunks, objects, cam, opts, replace(
+            second, _ = measure_trunk(trunks, objects, cam, opts, replace(
                 edges, trunk_width_px=edges.trunk_boxes_width_px, trunk_probe=edges.trunk_boxes_probe))
-            if again.value_mm is not None and lo <= again.value_mm / graft.value_mm <= hi:
+            if second.value_mm is not None and lo <= second.value_mm / graft.value_mm <= hi:
+                again = second
                 again.detail.update(method="silhouette edges at the lowest trunk boxes",
                                     reread=f"the reading above the union, {trunk.value_mm:.0f} mm, failed the "
                                            "check against the union")
-            else:
-                again = None
+            elif _confirmed(trunk.value_mm, second, graft.value_mm, edges, opts):
+                again = trunk
+                again.detail["confirmed"] = (f"trunk / union {trunk.value_mm / graft.value_mm:.2f} is outside "
+                                             f"{lo}-{hi}, but the trunk boxes read {second.value_mm:.1f} mm too")
         trunk = again or Value(graft.value_mm / ratio, f"fallback:graft/{ratio} (trunk read {trunk.value_mm:.0f} mm)",
                                graft.depth_mm, graft.depth_source)
     if trunk.value_mm is None and graft.value_mm is not None:
