@@ -262,31 +262,25 @@ def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts:
             w = _probe_width(vp.main, probe, vp.camera)
         return w
 
-    found: list[float] = []
-
-    def median_reading(probes) -> tuple[StemProbe | None, float | None]:
-        """The probe whose reading is the median of those that found an edge pair."""
+    def median_reading(probes) -> tuple[StemProbe | None, float | None, int]:
+        """The probe whose reading is the median of those that found an edge pair, and how many did."""
         read = sorted(((p, w) for p in probes if (w := read_trunk(p)) is not None), key=lambda pw: pw[1])
-        found[:] = [w for _, w in read]
-        return read[len(read) // 2] if read else (None, None)
+        return (*read[len(read) // 2], len(read)) if read else (None, None, 0)
 
-    trunk_w = None
-    boxes_probe, boxes_w = (median_reading(trunk_probes_without_graft(objects, main_cam))
-                            if trunk_probe is not None else (None, None))
+    trunk_w, reads = None, 0
+    boxes_probe, boxes_w, boxes_reads = (median_reading(trunk_probes_without_graft(objects, main_cam))
+                                         if trunk_probe is not None else (None, None, 0))
     if trunk_probe is not None and not graft_probes and opts.trunk_without_graft == "median3":
-        trunk_probe, trunk_w = boxes_probe or trunk_probe, boxes_w
+        trunk_probe, trunk_w, reads = boxes_probe or trunk_probe, boxes_w, boxes_reads
     if trunk_w is None and trunk_probe is not None:
         if opts.trunk_probes > 1 and graft_probes:
             # probes spread about the 10 cm mark
             offsets = np.linspace(-opts.trunk_span_mm / 2, opts.trunk_span_mm / 2, opts.trunk_probes)
-            probe, trunk_w = median_reading(trunk_probe.moved_up(float(mm)) for mm in offsets)
+            probe, trunk_w, reads = median_reading(trunk_probe.moved_up(float(mm)) for mm in offsets)
             trunk_probe = probe or trunk_probe
-            reads = len(found)
         else:
             trunk_w = read_trunk(trunk_probe)
             reads = int(trunk_w is not None)
-    else:
-        reads = len(found)
     return StemEdges(trunk_w, trunk_probe, graft_w, graft_probe, boxes_w, boxes_probe, reads)
 
 
