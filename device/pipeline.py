@@ -22,16 +22,12 @@ from applepheno.device.measure.phenotypes import (
     MeasureOptions,
     ObjectDepth,
     Phenotypes,
-    StemEdges,
-    StemProbe,
     measure_tree,
     select_target,
     stem_depth,
-    stem_probes,
-    trunk_probes_without_graft,
 )
 from applepheno.device.measure.plausibility import is_implausible
-from applepheno.device.measure.refine import stem_width
+from applepheno.device.measure.stem_edges import read_stem_edges
 from applepheno.device.measure.stem_from_depth import (
     add_stem_from_depth,
     check_stem_depth,
@@ -205,83 +201,6 @@ def pair_consistency(detected: list[Detected], max_cross_mad_px: float = 1.5,
     mad = float(np.median(np.abs(cross - np.median(cross))))
     why = f"{len(ok)} of {len(detected)} boxes matched, cross-baseline spread {mad:.2f} px"
     return frac >= min_ok_fraction and (len(ok) < 3 or mad <= max_cross_mad_px), why
-
-
-def _probe_width(image: np.ndarray, probe: StemProbe, cam) -> float | None:
-    """Read one probe in the virtual main image; the width comes back in main-photo px."""
-    (x, y), = cam.from_main_px([[probe.x_px, probe.y_px]])
-    s = cam.main_scale
-    r = stem_width(image, x, y, probe.expected_width_px * s, probe.band_px * s, probe.lean_deg, probe.lean_sign)
-    if not r.ok:
-        return None
-    # An edge pair far from what the boxes say is a branch, a leaf or the ground, not the stem.
-    if not 0.6 < r.width_px / (probe.expected_width_px * s) < 1.6:
-        return None
-    return r.width_px / s
-
-
-def read_stem_edges(vp: VirtualPair, objects: list[ObjectDepth], main_cam, opts: MeasureOptions) -> StemEdges:
-    """Stem widths from silhouette edges: the graft union as the widest row of a scan down its box, the
-    trunk `trunk_height_mm` above that row (the paper measures 10 cm above the graft); with no graft box, the
-    trunk as the median reading at the lowest trunk boxes (`trunk_without_graft`)."""
-    trunk_probe, graft_probes = stem_probes(objects, main_cam, opts)
-    if not opts.edges or (trunk_probe is None and not graft_probes):
-        return StemEdges(None, trunk_probe, None, None)
-    if opts.edge_colour not in ("grey", "fallback", "trunk", "both"):
-        raise ValueError(f"edge_colour {opts.edge_colour!r}: expected grey, fallback, trunk or both")
-    if opts.trunk_without_graft not in ("lowest", "median3"):
-        raise ValueError(f"trunk_without_graft {opts.trunk_without_graft!r}: expected lowest or median3")
-    gray = cv2.cvtColor(vp.main, cv2.COLOR_BGR2GRAY) if vp.main.ndim == 3 else vp.main
-    graft_image = vp.main if opts.edge_colour == "both" else gray
-    trunk_image = vp.main if opts.edge_colour in ("trunk", "both") else gray
-    widths = np.array([np.nan if w is None else w
-                       for w in (_probe_width(graft_image, p, vp.camera) for p in graft_probes)])
-    graft_w, graft_probe = None, None
-    if len(widths):
-        # Median of three neighbours, so one stray edge pair (a weed, the rootstock's clutter) makes no
-        # peak; and the peak is sought in the middle half of the box, which was drawn around the union.
-        smooth = np.full(len(widths), np.nan)
-        for i in range(len(widths)):
-            win = widths[max(0, i - 1):i + 2]
-            if np.isfinite(win).sum() >= 2:
-                smooth[i] = np.nanmedian(win)
-        idx = np.arange(len(widths))
-        middle = np.abs(idx - (len(widths) - 1) / 2) <= (len(widths) - 1) / 4
-        cand = np.where(middle & np.isfinite(smooth), smooth, -np.inf)
-        if np.isfinite(cand).any():
-            k = int(np.argmax(cand))
-            graft_w, graft_probe = float(smooth[k]), graft_probes[k]
-            if trunk_probe is not None:
-                centre = graft_probes[len(graft_probes) // 2]
-                trunk_probe = replace(trunk_probe, x_px=trunk_probe.x_px + graft_probe.x_px - centre.x_px,
-                                      y_px=trunk_probe.y_px + graft_probe.y_px - centre.y_px)
-
-    def read_trunk(probe: StemProbe) -> float | None:
-        w = _probe_width(trunk_image, probe, vp.camera)
-        if w is None and opts.edge_colour == "fallback" and vp.main.ndim == 3:
-            w = _probe_width(vp.main, probe, vp.camera)
-        return w
-
-    def median_reading(probes) -> tuple[StemProbe | None, float | None, int]:
-        """The probe whose reading is the median of those that found an edge pair, and how many did."""
-        read = sorted(((p, w) for p in probes if (w := read_trunk(p)) is not None), key=lambda pw: pw[1])
-        return (*read[len(read) // 2], len(read)) if read else (None, None, 0)
-
-    trunk_w, reads = None, 0
-    boxes_probe, boxes_w, boxes_reads = (median_reading(trunk_probes_without_graft(objects, main_cam))
-                                         if trunk_probe is not None else (None, None, 0))
-    if trunk_probe is not None and not graft_probes and opts.trunk_without_graft == "median3":
-        trunk_probe, trunk_w, reads = boxes_probe or trunk_probe, boxes_w, boxes_reads
-    if trunk_w is None and trunk_probe is not None:
-        if opts.trunk_probes > 1 and graft_probes:
-            # probes spread about the 10 cm mark
-            offsets = np.linspace(-opts.trunk_span_mm / 2, opts.trunk_span_mm / 2, opts.trunk_probes)
-            probe, trunk_w, reads = median_reading(trunk_probe.moved_up(float(mm)) for mm in offsets)
-            trunk_probe = probe or trunk_probe
-        else:
-            trunk_w = read_trunk(trunk_probe)
-            reads = int(trunk_w is not None)
-    return StemEdges(trunk_w, trunk_probe, graft_w, graft_probe, boxes_w, boxes_probe, reads)
 
 
 def trim_tree_top(objects: list[ObjectDepth], vp: VirtualPair, main_cam: Intrinsics,

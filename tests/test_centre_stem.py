@@ -14,7 +14,7 @@ from applepheno.device.measure.centre_stem import (
     recentre_target,
     tree_from_stem,
 )
-from applepheno.device.measure.phenotypes import ObjectDepth, _lean, select_target
+from applepheno.device.measure.phenotypes import ObjectDepth, lean_of, select_target
 
 CAM = Intrinsics(3000.0, 1736.0, 2312.0, 3472, 4624)
 
@@ -127,11 +127,11 @@ def test_a_neighbours_stem_in_a_wide_tree_box_is_dropped():
     # Mutation caught: keeping every column of the box, or keeping the column with the most parts.
     objs = (stem(0, 560, [4200, 4250, 4300, 4180]) + stem(10, 1740, [4300, None]) + [tree(20, 300, 3200, 0.6)])
     trunks = [o for o in select_target(objs, CAM) if o.cls_name == "trunk"]
-    assert _lean(trunks)[0] > 80
+    assert lean_of(trunks)[0] > 80
     kept, detail = one_stem(objs, CAM)
     trunks = [o for o in select_target(kept, CAM) if o.cls_name == "trunk"]
     assert {o.index for o in trunks} == {10, 11}
-    assert _lean(trunks)[0] < 1
+    assert lean_of(trunks)[0] < 1
     assert {d["index"] for d in detail["dropped"]} == {0, 1, 2, 3} and round(detail["kept"]["x_px"]) == 1740
     assert any(o.index == 20 for o in kept)  # the tree box stays
 

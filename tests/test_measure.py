@@ -240,7 +240,8 @@ def test_trunk_as_wide_as_its_graft_falls_back_to_the_ratio():
 
 
 def test_graft_width_narrower_of_box_and_edges():
-    from applepheno.device.measure.phenotypes import StemEdges, measure_graft
+    from applepheno.device.measure.phenotypes import measure_graft
+    from applepheno.device.measure.stem_edges import StemEdges
 
     cam = Intrinsics(3000.0, 1499.5, 1999.5, 3000, 4000)
     graft = obj(0, "graft", (1450, 3000, 1550, 3150), 3000.0)  # 100 px wide box
@@ -288,7 +289,7 @@ def test_a_trunk_failing_the_union_check_is_read_again_at_its_boxes():
     # The trunk's reading above the union fails the check against it (a flare, a bud): its reading at the
     # lowest trunk boxes stands when that one passes, and union / 2.18 only when it fails too. Mutations
     # caught: no second reading (the ratio always stands in), or the second reading kept unchecked.
-    from applepheno.device.measure.phenotypes import StemEdges, StemProbe
+    from applepheno.device.measure.stem_edges import StemEdges, StemProbe
 
     cam = Intrinsics(3000.0, 1499.5, 1999.5, 3000, 4000)
     above, at_boxes = StemProbe(1500.0, 2900.0, 50.0, 40.0, 0.0, 1.0), StemProbe(1500.0, 2700.0, 50.0, 40.0, 0.0, 1.0)
@@ -317,7 +318,7 @@ def test_a_trunk_read_alike_at_two_heights_stands_outside_the_papers_ratio():
     # 2.18 still stands in where they disagree, where the trunk is nearly as wide as its union, where fewer
     # than 3 of the 5 probes found edges, or where the boxes are far narrower. Mutations caught, one per
     # case: no agreement asked, no range, no count of probes, no box check, the second reading kept instead.
-    from applepheno.device.measure.phenotypes import StemEdges, StemProbe
+    from applepheno.device.measure.stem_edges import StemEdges, StemProbe
 
     cam = Intrinsics(3000.0, 1499.5, 1999.5, 3000, 4000)
     objects = [obj(0, "graft", (1450, 3000, 1550, 3150), 3000.0),  # a 100 px union

@@ -72,7 +72,7 @@ def test_the_trunk_is_read_in_colour_where_grey_finds_no_edges():
 
     from applepheno.device.geometry import Intrinsics
     from applepheno.device.measure.phenotypes import MeasureOptions, ObjectDepth
-    from applepheno.device.pipeline import read_stem_edges
+    from applepheno.device.measure.stem_edges import read_stem_edges
 
     img = stem_scene(37.0, noise=0.0)  # noiseless: grey is exactly flat, and finds no edge pair by chance
     cam = Intrinsics(1000.0, 200.0, 150.0, 400, 300)
@@ -92,7 +92,7 @@ def test_without_a_graft_the_trunk_is_the_median_of_the_lowest_boxes():
 
     from applepheno.device.geometry import Intrinsics
     from applepheno.device.measure.phenotypes import MeasureOptions, ObjectDepth
-    from applepheno.device.pipeline import read_stem_edges
+    from applepheno.device.measure.stem_edges import read_stem_edges
 
     img = np.full((300, 400, 3), 170, np.uint8)
     img[:220, 182:219] = 60  # the trunk, 37 px
@@ -141,7 +141,7 @@ def test_the_trunk_read_at_several_heights_keeps_their_median():
 
     from applepheno.device.geometry import Intrinsics
     from applepheno.device.measure.phenotypes import MeasureOptions, ObjectDepth
-    from applepheno.device.pipeline import read_stem_edges
+    from applepheno.device.measure.stem_edges import read_stem_edges
 
     img = np.full((300, 400, 3), 170, np.uint8)
     img[:220, 190:210] = 60  # the trunk, 20 px (20 mm at 1 m and a focal of 1000 px)

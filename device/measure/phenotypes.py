@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,6 +30,9 @@ from applepheno.device.geometry import (
 from applepheno.device.measure.fruit_outline import FruitOutline
 from applepheno.device.measure.plausibility import check_phenotypes
 from applepheno.device.measure.tree_top import TopOptions
+
+if TYPE_CHECKING:
+    from applepheno.device.measure.stem_edges import StemEdges
 
 # Paper section 2.7: mean ground (graft) diameter over trunk diameter in its ground truth.
 GRAFT_TO_TRUNK_RATIO = 2.18
@@ -192,38 +196,6 @@ class Phenotypes:
         }
 
 
-@dataclass(frozen=True)
-class StemProbe:
-    """Where to read the stem's width in the main photo: a band of rows about (x, y), along the lean."""
-
-    x_px: float
-    y_px: float
-    expected_width_px: float  # horizontal width the boxes suggest
-    band_px: float
-    lean_deg: float
-    lean_sign: float  # +1: the stem's top leans to +x
-    up_px_per_mm: tuple[float, float] = (0.0, 0.0)  # image step of 1 mm up the stem (x, y); 0: not known
-
-    def moved_up(self, mm: float) -> StemProbe:
-        dx, dy = self.up_px_per_mm
-        return replace(self, x_px=self.x_px + mm * dx, y_px=self.y_px + mm * dy)
-
-
-@dataclass(frozen=True)
-class StemEdges:
-    """Horizontal stem widths (main-photo px) read from silhouette edges at the probes, None where unread."""
-
-    trunk_width_px: float | None
-    trunk_probe: StemProbe | None
-    graft_width_px: float | None
-    graft_probe: StemProbe | None
-    # the trunk read at its lowest boxes' centres instead of above the union: a second reading for a trunk
-    # whose first fails the check against the union
-    trunk_boxes_width_px: float | None = None
-    trunk_boxes_probe: StemProbe | None = None
-    trunk_reads: int = 1  # how many of the trunk's probes found an edge pair
-
-
 def nearest_depth(obj: ObjectDepth, others: list[ObjectDepth],
                   prefer: tuple[str, ...] = ()) -> tuple[float | None, str | None]:
     """Section 2.7: a rejected match borrows the depth of the closest well-matched object.
@@ -269,7 +241,7 @@ def _centre_depth(surface_depth_mm: float, size_per_depth: float, enabled: bool)
     return surface_depth_mm / (1.0 - size_per_depth / 2.0) if enabled else surface_depth_mm
 
 
-def _lean(trunks: list[ObjectDepth]) -> tuple[float, float]:
+def lean_of(trunks: list[ObjectDepth]) -> tuple[float, float]:
     """Lean of the stem from the centres of its two lowest trunk boxes (section 2.6), and its side."""
     order = sorted(trunks, key=lambda t: t.box[3], reverse=True)
     if len(order) < 2:
@@ -289,67 +261,13 @@ def stem_depth(objects: list[ObjectDepth]) -> tuple[float | None, str | None]:
         f"{STEM_FROM_DEPTH if o.match_reason == STEM_FROM_DEPTH else o.cls_name}#{o.index}" for o in stem) + ")"
 
 
-def _trunk_probe(x_px: float, y_px: float, box_diameter_px: float, lean_deg: float, lean_sign: float) -> StemProbe:
-    """A trunk probe: the horizontal width a box-solved diameter shows at this lean, and a band of 0.8 of it."""
-    d_px = box_diameter_px / max(math.cos(math.radians(lean_deg)), 0.5)
-    return StemProbe(x_px, y_px, d_px, max(3.0, 0.8 * d_px), lean_deg, lean_sign)
-
-
-def stem_probes(objects: list[ObjectDepth], cam: Intrinsics,
-                opts: MeasureOptions | None = None) -> tuple[StemProbe | None, list[StemProbe]]:
-    """Where the trunk (trunk_height_mm above the graft) and the graft union should be read."""
-    opts = opts or MeasureOptions()
-    objects = select_target(objects, cam)
-    trunks = [o for o in objects if o.cls_name == "trunk"]
-    grafts = [o for o in objects if o.cls_name == "graft"]
-    depth, _ = stem_depth(objects)
-    if depth is None:
-        depth = next((o.depth_mm for o in objects if o.depth_mm is not None), None)
-    lean, sign = _lean(trunks)
-    a = math.radians(lean)
-    graft = max(grafts, key=lambda g: g.score) if grafts else None
-    trunk_probe = None
-    if trunks and depth is not None:
-        order = sorted(trunks, key=lambda t: t.box[3], reverse=True)
-        px_per_mm = cam.focal_px / depth
-        up = (sign * px_per_mm * math.sin(a), -px_per_mm * math.cos(a))
-        if graft is not None:
-            gx, gy = graft.center
-            x, y = gx + opts.trunk_height_mm * up[0], gy + opts.trunk_height_mm * up[1]
-        else:
-            x, y = order[0].center
-        # The expected width sets the edge search window: take it from the trunk boxes at the probe's row
-        # (the lowest box often takes in the graft union's bulge and would double the window).
-        at_row = [t for t in trunks if t.box[1] <= y <= t.box[3]] or order[:1]
-        trunk_probe = replace(_trunk_probe(x, y, float(np.median([trunk_diameter_from_box(t.width, t.height, lean)
-                                                                  for t in at_row])), lean, sign), up_px_per_mm=up)
-    graft_probes = []
-    if graft is not None:
-        gx, gy = graft.center
-        h = graft.height
-        # A scan down the union: its widest row is the graft itself, wherever the box was drawn.
-        for f in np.linspace(-0.4, 0.4, 9):
-            graft_probes.append(StemProbe(gx - sign * f * h * math.tan(a), gy + f * h,
-                                          graft.width / max(math.cos(a), 0.5), max(3.0, 0.08 * h), lean, sign))
-    return trunk_probe, graft_probes
-
-
-def trunk_probes_without_graft(objects: list[ObjectDepth], cam: Intrinsics, n: int = 3) -> list[StemProbe]:
-    """Probes at the centres of the target's lowest `n` trunk boxes, for a stem whose graft was not detected."""
-    target = select_target(objects, cam)
-    trunks = sorted((o for o in target if o.cls_name == "trunk" and o.match_reason != STEM_FROM_DEPTH),
-                    key=lambda t: t.box[3], reverse=True)
-    lean, sign = _lean(trunks)
-    return [_trunk_probe(*t.center, trunk_diameter_from_box(t.width, t.height, lean), lean, sign) for t in trunks[:n]]
-
-
 def measure_trunk(trunks: list[ObjectDepth], objects: list[ObjectDepth], cam: Intrinsics,
                   opts: MeasureOptions, edges: StemEdges | None = None) -> tuple[Value, float | None]:
     if not trunks:
         return Value(None, MISSING), None
     order = sorted(trunks, key=lambda t: t.box[3], reverse=True)
     lowest = order[0]
-    incl, _ = _lean(trunks)
+    incl, _ = lean_of(trunks)
     detail = {"method": opts.trunk_method}
     cx, cy = lowest.center
     if lowest.match_reason == STEM_FROM_DEPTH:
