@@ -315,9 +315,11 @@ def test_a_trunk_failing_the_union_check_is_read_again_at_its_boxes():
 def test_a_trunk_read_alike_at_two_heights_stands_outside_the_papers_ratio():
     # A union only 1.5 x its trunk (the paper's 2.18 varies with the stage): the reading above the union and
     # the one at the trunk boxes both fail the 0.37-0.57 check, and agree. The first stands, measured. Union /
-    # 2.18 still stands in where they disagree, where the trunk is nearly as wide as its union, where fewer
-    # than 3 of the 5 probes found edges, or where the boxes are far narrower. Mutations caught, one per
-    # case: no agreement asked, no range, no count of probes, no box check, the second reading kept instead.
+    # 2.18 still stands in where they disagree, where either is nearly as wide as its union or under 0.3 of
+    # it, where fewer than 3 of the 5 probes found edges, where the boxes are far narrower, or where the
+    # readings are box widths (paper-cos). Mutations caught, each by its case: no agreement asked, no range
+    # (or none on the second, or no lower end), no count of probes (or 4 asked), no box check (or the box
+    # asked of the second reading), not asking that both come from edges, the second reading kept instead.
     from applepheno.device.measure.stem_edges import StemEdges, StemProbe
 
     cam = Intrinsics(3000.0, 1499.5, 1999.5, 3000, 4000)
@@ -342,3 +344,8 @@ def test_a_trunk_read_alike_at_two_heights_stands_outside_the_papers_ratio():
     assert trunk(85.0, 84.0).value_mm == fallback  # alike, but 0.85 of the union
     assert trunk(66.0, 63.0, reads=2).value_mm == fallback  # two probes of five found edges
     assert trunk(66.0, 63.0, box_px=50.0).value_mm == fallback  # the boxes say 50 px
+    assert trunk(31.0, 29.0, box_px=31.0).value_mm == fallback  # alike, but the second under 0.3 of the union
+    assert trunk(66.0, 63.0, reads=3).flag == "measured"  # three probes are enough
+    assert trunk(66.0, 72.0, box_px=53.0).flag == "measured"  # the box is asked of the first reading only
+    # the paper's box-width trunk is one reading, however often it is taken: nothing to confirm it
+    assert trunk(66.0, 63.0, o=MeasureOptions(trunk_method="paper-cos")).flag.startswith("fallback:graft/2.18")

@@ -468,15 +468,16 @@ def select_target(objects: list[ObjectDepth], cam: Intrinsics) -> list[ObjectDep
                                                 and x1 <= o.center[0] <= x2 and y1 <= o.center[1] <= y2)]
 
 
-def _confirmed(first_mm: float, second: Value, union_mm: float, edges: StemEdges, opts: MeasureOptions) -> bool:
-    """Two trunk readings at different heights that agree, from enough probes, near the boxes' width, at a
-    trunk / union ratio a tree can have."""
+def _confirmed(first: Value, second: Value, union_mm: float, edges: StemEdges, opts: MeasureOptions) -> bool:
+    """Two trunk readings at different heights, both from silhouette edges, that agree, from enough probes,
+    near the boxes' width, at a trunk / union ratio a tree can have."""
     p, tol, box_tol = edges.trunk_probe, opts.trunk_confirm_tol, opts.trunk_confirm_box_tol
-    if (tol is None or second.value_mm is None or p is None or edges.trunk_width_px is None
+    from_edges = all(v.detail.get("method", "").startswith("silhouette edges") for v in (first, second))
+    if (tol is None or second.value_mm is None or p is None or edges.trunk_width_px is None or not from_edges
             or edges.trunk_reads < opts.trunk_confirm_min_reads):
         return False
     lo, hi = opts.trunk_confirm_range
-    return (abs(first_mm / second.value_mm - 1) <= tol and lo <= first_mm / union_mm <= hi
+    return (abs(first.value_mm / second.value_mm - 1) <= tol and lo <= first.value_mm / union_mm <= hi
             and lo <= second.value_mm / union_mm <= hi
             and (box_tol is None or abs(edges.trunk_width_px / p.expected_width_px - 1) <= box_tol))
 
@@ -506,7 +507,7 @@ def measure_tree(objects: list[ObjectDepth], cam: Intrinsics, opts: MeasureOptio
                 again.detail.update(method="silhouette edges at the lowest trunk boxes",
                                     reread=f"the reading above the union, {trunk.value_mm:.0f} mm, failed the "
                                            "check against the union")
-            elif _confirmed(trunk.value_mm, second, graft.value_mm, edges, opts):
+            elif _confirmed(trunk, second, graft.value_mm, edges, opts):
                 again = trunk
                 again.detail["confirmed"] = (f"trunk / union {trunk.value_mm / graft.value_mm:.2f} is outside "
                                              f"{lo}-{hi}, but the trunk boxes read {second.value_mm:.1f} mm too")
