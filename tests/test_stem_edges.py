@@ -161,3 +161,7 @@ def test_the_trunk_read_at_several_heights_keeps_their_median():
     assert five.trunk_width_px == pytest.approx(20.0, abs=1.0)
     assert 120.0 <= five.trunk_probe.y_px <= 180.0  # one of the probes spread over 60 mm about the mark
     assert (one.trunk_reads, five.trunk_reads) == (1, 5)  # how many probes found an edge pair
+    hidden = img.copy()
+    hidden[95:135] = 170  # the stem hidden about the highest probe (row 120, 3 cm above the mark): 4 of 5 read it
+    vp_hidden = SimpleNamespace(main=hidden, camera=_Identity())
+    assert read_stem_edges(vp_hidden, objects, cam, MeasureOptions(trunk_probes=5)).trunk_reads == 4
