@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     fruits = {n: [] for n, _ in variants}
     pairs = find_pairs(args.pairs)
     for k, pair in enumerate(pairs):
-        boxes = det or OracleDetector(pair / "truth.json", all_trees=True)
+        boxes = det or CachedDetector(OracleDetector(pair / "truth.json", all_trees=True), tuple(args.drop))
         for name, opts in variants:
             d = run_pair(pair, boxes, opts).as_dict()
             out = args.out / name / "results.csv"
