@@ -130,6 +130,24 @@ def test_the_detectors_stem_depth_is_checked_against_the_map():
     assert stem_depth_unconfirmed({"reason": "no canopy depth in the dense map", "matched_parts": 5}) is None
 
 
+def test_two_stem_parts_that_disagree_leave_the_stem_depth_unconfirmed():
+    cam = Intrinsics(F, 600.0, 850.0, 1200, 1700)
+    tree = ObjectDepth(0, "whole_tree", BOX, 0.2, None)
+    # two matches 40 % apart: their median is their mean, near the map's stem by chance, right by neither
+    split = check_stem_depth([tree, *stem_boxes([2800, 4200])], orchard_map(), 1.0, cam, CANOPY_MM)
+    assert split["matched_parts"] == 2 and split["parts_spread"] == pytest.approx(0.4, abs=1e-3)
+    assert split["ratio"] == pytest.approx(1.0, abs=0.03)  # the map alone would confirm it
+    assert "two matched parts 40 % apart" in stem_depth_unconfirmed(split)
+    # two that agree, and three as far apart as the two (a majority the median follows), stay confirmed
+    # (mutations caught: the rule on any count of parts; a range over 0.3 of the median let through)
+    pair = check_stem_depth([tree, *stem_boxes([3450, 3550])], orchard_map(), 1.0, cam, CANOPY_MM)
+    assert pair["parts_spread"] < 0.05 and stem_depth_unconfirmed(pair) is None
+    three = check_stem_depth([tree, *stem_boxes([2800, 3500, 3520])], orchard_map(), 1.0, cam, CANOPY_MM)
+    assert three["parts_spread"] > 0.2 and stem_depth_unconfirmed(three) is None
+    assert stem_depth_unconfirmed({**pair, "parts_spread": 0.25}) is not None
+    assert stem_depth_unconfirmed({**pair, "parts_spread": 0.19}) is None
+
+
 def test_an_unconfirmed_stem_depth_flags_the_trees_measured_values_only():
     cam = Intrinsics(F, 600.0, 850.0, 1200, 1700)
     objects = [ObjectDepth(0, "whole_tree", BOX, 0.2, None), *stem_boxes([4380, 4400, 4350]),

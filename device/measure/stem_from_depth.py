@@ -229,22 +229,31 @@ def check_stem_depth(objects: list[ObjectDepth], dense: DenseDisparity | None, m
     matched = [o for o in parts if o.depth_mm is not None]
     if dense is None or tree is None or not matched:
         return None
+    depths = [o.depth_mm for o in matched]
+    median = float(np.median(depths))
+    # how far the stem's own matches disagree: the range over their median
+    spread = round((max(depths) - min(depths)) / median, 4)
     box_v, canopy_mm = _box_and_canopy(tree, dense, main_scale, canopy_mm)
     if canopy_mm is None:
-        return {"reason": "no canopy depth in the dense map", "matched_parts": len(matched)}
-    median = float(np.median([o.depth_mm for o in matched]))
+        return {"reason": "no canopy depth in the dense map", "matched_parts": len(matched), "parts_spread": spread}
     x_v = max(parts, key=lambda o: o.box[3]).center[0] * main_scale
     stem, why = find_stem_in_map(dense, box_v, canopy_mm, x_v, with_base=False)
     if stem is None:
-        return {"reason": why, "matched_parts": len(matched)}
+        return {"reason": why, "matched_parts": len(matched), "parts_spread": spread}
     return {"stem_median_mm": round(median, 1), "dense_depth_mm": round(stem.depth_mm, 1),
-            "ratio": round(median / stem.depth_mm, 4), "matched_parts": len(matched),
+            "ratio": round(median / stem.depth_mm, 4), "matched_parts": len(matched), "parts_spread": spread,
             "x_offset_px": round(stem.x_px - x_v, 1), "band_width_px": round(stem.width_px, 1)}
 
 
 UNCONFIRMED = "unconfirmed:stem-depth"
 MIN_MATCHED_PARTS = 3  # a stem depth from fewer matched parts needs the dense map's to confirm it
 DENSE_AGREES = (0.9, 1.1)  # stem median / the dense map's stem depth that confirms it
+# Two matched parts of one stem further apart than this (range over median) cannot both be right, and two
+# give no majority: their median is their mean. Chosen on the tuning pairs' outputs (random look 9201-9203
+# and 9211, default look 9001 at 16 and 64 MP, landscape 9604; detector and true boxes): of 18 trees
+# measured with a stem depth more than 10 % off, it flags 4, and 1 of 340 within 10 %
+# (docs/experiments.md, "Two stem parts that disagree").
+TWO_PARTS_DISAGREE = 0.2
 
 
 def stem_depth_unconfirmed(check: dict | None) -> str | None:
@@ -262,6 +271,9 @@ def stem_depth_unconfirmed(check: dict | None) -> str | None:
         return (f"the stem's matches put it at {ratio:.2f} x the dense map's depth of the stem "
                 f"({check['stem_median_mm'] / 1000:.2f} against {check['dense_depth_mm'] / 1000:.2f} m)")
     n = check.get("matched_parts")
+    spread = check.get("parts_spread")
+    if n == 2 and spread is not None and spread > TWO_PARTS_DISAGREE:
+        return f"the stem's depth rests on two matched parts {100 * spread:.0f} % apart"
     if ratio is None and n is not None and n < MIN_MATCHED_PARTS:
         # few matches are enough when the map agrees with them; without the map they are not
         return f"the stem's depth rests on {n} matched part(s) and the dense map shows no stem to confirm it"
