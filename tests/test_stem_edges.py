@@ -107,6 +107,11 @@ def test_without_a_graft_the_trunk_is_the_median_of_the_lowest_boxes():
     median = read_stem_edges(vp, objects, cam, MeasureOptions(trunk_without_graft="median3"))
     assert median.trunk_width_px is not None and abs(median.trunk_width_px - 37.0) < 1.0
     assert median.trunk_probe.y_px < 215  # read on a box of the trunk, not on the union
+    # and the per-tree record says where it was read (mutation caught: "100 mm above the graft" with no graft)
+    from applepheno.device.measure.phenotypes import measure_tree
+
+    method = measure_tree(objects, cam, edges=median).trunk_diameter.detail["method"]
+    assert method == "silhouette edges at the lowest trunk boxes (no graft box)"
 
 
 def test_a_stem_reads_the_same_wherever_it_sits_in_the_photo():

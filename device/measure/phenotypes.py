@@ -281,7 +281,10 @@ def measure_trunk(trunks: list[ObjectDepth], objects: list[ObjectDepth], cam: In
     elif opts.edges and edges is not None and edges.trunk_width_px is not None:
         d_px = edges.trunk_width_px * math.cos(math.radians(incl))
         cx, cy = edges.trunk_probe.x_px, edges.trunk_probe.y_px
-        detail["method"] = f"silhouette edges {opts.trunk_height_mm:.0f} mm above the graft"
+        # without a graft box there is no 10 cm anchor: the probes stood at the lowest trunk boxes
+        detail["method"] = (f"silhouette edges {opts.trunk_height_mm:.0f} mm above the graft"
+                            if any(o.cls_name == "graft" for o in objects) else
+                            "silhouette edges at the lowest trunk boxes (no graft box)")
     else:
         d_px = trunk_diameter_from_box(lowest.width, lowest.height, incl)
     depth, src = (None, None)
