@@ -20,6 +20,7 @@ def ground(out: Path, variant: str, tree: str) -> tuple[float | None, str]:
 
 for out, pairs in zip(map(Path, sys.argv[1::2]), map(Path, sys.argv[2::2])):
     errs: dict[str, list[float]] = {}
+    signed = []  # the edges' own error where both were read
     for f in sorted((out / "box" / "results_trees").glob("*.json")):
         b, bm = ground(out, "box", f.stem)
         e, em = ground(out, "edges", f.stem)
@@ -27,6 +28,8 @@ for out, pairs in zip(map(Path, sys.argv[1::2]), map(Path, sys.argv[2::2])):
             continue  # no graft box: the ground is trunk x 2.18 whatever the rule
         truth = json.loads((pairs / f.stem / "truth.json").read_text())["ground_diameter_mm"]
         e = e if em == "silhouette edges" else None
+        if e is not None:
+            signed.append(e / truth - 1)
         rules = {"box": b, "edges": e if e is not None else b, "narrower": min(b, e) if e is not None else b}
         for k in KS:
             rules[f"edges<={k}box"] = e if e is not None and e <= k * b else b
@@ -35,3 +38,6 @@ for out, pairs in zip(map(Path, sys.argv[1::2]), map(Path, sys.argv[2::2])):
     n = len(errs.get("box", []))
     print(f"{out.name} ({n} trees with a graft box): " + ", ".join(
         f"{name} {100 * np.mean(v):.2f}" for name, v in errs.items()))
+    if signed:
+        q = 100 * np.percentile(signed, [25, 50, 75])
+        print(f"  edges' error: median {q[1]:+.1f} %, middle half {q[0]:+.1f} to {q[2]:+.1f} % ({len(signed)} trees)")
