@@ -1,9 +1,10 @@
 """Which trees the two-part rule (stem_from_depth.TWO_PARTS_DISAGREE) flags, from recorded per-tree outputs:
 the stem's matched parts as the trunk's depth source lists them, their depths, and the truth's stem depth.
 
-    python docs/experiments/two_parts.py OUT/variant PAIRS [OUT2/variant PAIRS2 ...]
+    python docs/experiments/two_parts.py [--threshold 0.2] [--parts 2] OUT/variant PAIRS [OUT2/variant PAIRS2 ...]
 
-OUT/variant: an ab_options variant folder (results_trees/*.json), PAIRS: the pairs with truth.json."""
+OUT/variant: an ab_options variant folder (results_trees/*.json), PAIRS: the pairs with truth.json;
+--parts N applies the rule to stems of 2 to N matched parts (the shipped rule: 2 only)."""
 import json
 import re
 import sys
@@ -11,9 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-THRESHOLD = 0.2
+args = sys.argv[1:]
+THRESHOLD, PARTS = 0.2, 2
+while args and args[0].startswith("--"):
+    flag, value, args = args[0], args[1], args[2:]
+    THRESHOLD, PARTS = (float(value), PARTS) if flag == "--threshold" else (THRESHOLD, int(value))
 total = {"off_measured": 0, "off_caught": 0, "good_measured": 0, "good_flagged": 0}
-for out, pairs in zip(sys.argv[1::2], sys.argv[2::2]):
+for out, pairs in zip(args[0::2], args[1::2]):
     for f in sorted(Path(out, "results_trees").glob("*.json")):
         j = json.loads(f.read_text())
         truth = json.loads(Path(pairs, f.stem, "truth.json").read_text())["tree"]
@@ -24,7 +29,8 @@ for out, pairs in zip(sys.argv[1::2], sys.argv[2::2]):
         depths = [j["detections"][int(i)]["depth_mm"] for i in re.findall(r"#(\d+)", src)]
         depths = [d for d in depths if d]
         spread = (max(depths) - min(depths)) / float(np.median(depths))
-        flagged = check.get("matched_parts") == 2 and len(depths) == 2 and spread > THRESHOLD
+        n = check.get("matched_parts")
+        flagged = n is not None and 2 <= n <= PARTS and len(depths) == n and spread > THRESHOLD
         off = tr["depth_mm"] / truth["graft_center_mm"][2] - 1
         measured = any(((j["phenotypes"].get(k) or {}).get("flag") == "measured")
                        for k in ("trunk_diameter", "ground_diameter", "tree_height"))
