@@ -37,7 +37,13 @@ from applepheno.device.measure.stem_from_depth import (
 from applepheno.device.measure.target import AGREE_RANGE, TargetDepth, parts_at_target_depth
 from applepheno.device.measure.tree_top import TopOptions, find_tree_top
 from applepheno.device.stereo.dense import DenseDisparity, dense_disparity
-from applepheno.device.stereo.matching import CLASS_OPTIONS, MatchResult, disparity_range_px, match_box
+from applepheno.device.stereo.matching import (
+    CLASS_OPTIONS,
+    MatchOptions,
+    MatchResult,
+    disparity_range_px,
+    match_box,
+)
 from applepheno.device.stereo.virtual_focal import (
     VirtualPair,
     choose_jpeg_reduction,
@@ -94,6 +100,13 @@ class PipelineOptions:
     map_depth_for_stem: bool = True
     # with no whole-tree box, the stem check reads the map in a box laid on the centre stem
     check_without_tree_box: bool = True
+    # the ultra-wide reaches the virtual focal upsampled (VirtualCamera.ultrawide_scale virtual px per its px),
+    # so it is blurrier than the main image: True blurs each box's template to match (MatchOptions.
+    # target_upsample, the blur measured best on Middlebury). Better in 63 of 90 tuning cells (18 runs x 5
+    # phenotypes), but on the test sets neutral to worse (held-out 9706 worse on all five), so off
+    # (docs/experiments.md, "Templates blurred like the ultra-wide")
+    match_upsample_blur: bool = False
+    match_smooth_px: float = 0.0  # Gaussian prefilter of template and target (MatchOptions.smooth_sigma_px)
 
 
 @dataclass
@@ -121,6 +134,7 @@ class TreeResult:
     stem_check: dict | None = None  # the detector's stem depth against the dense map's (check_stem_depth)
     other_stems: dict | None = None  # stem parts of the target's box in another column (one_stem), dropped
     stem_map_depth: dict | None = None  # the dense map's depth given to unmatched stem boxes, when it was tried
+    matching: dict | None = None  # the box matcher's settings beyond its defaults (template blur, prefilter)
 
     def as_dict(self) -> dict:
         return {
@@ -139,6 +153,7 @@ class TreeResult:
             "stem_check": self.stem_check,
             "other_stems": self.other_stems,
             "stem_map_depth": self.stem_map_depth,
+            "matching": self.matching,
             "phenotypes": self.phenotypes.as_dict(),
             "detections": [
                 {
@@ -406,13 +421,16 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     d_min, d_max = disparity_range_px(cam.focal_px, baseline, opts.depth_min_mm, opts.depth_max_mm)
     # A calibration's disparity offset (what a point at infinity shows) is subtracted at this focal.
     offset_px = opts.calibration.disparity_offset_at(cam.focal_px) if opts.calibration is not None else 0.0
+    match_opts = {"smooth_sigma_px": opts.match_smooth_px}
+    if opts.match_upsample_blur:
+        match_opts["target_upsample"] = cam.ultrawide_scale
     detected: list[Detected] = []
     for det in detections:
         x1, y1, x2, y2 = det.box
         (mx1, my1), (mx2, my2) = cam.to_main_px([[x1, y1], [x2, y2]])
         # a box holds background at other depths around a round or thin object: match only its core
         m = match_box(vp.main, vp.ultrawide, det.box, baseline_dir=cam.baseline_dir,
-                      min_disp_px=d_min, max_disp_px=d_max, **CLASS_OPTIONS.get(det.name, {}))
+                      min_disp_px=d_min, max_disp_px=d_max, **CLASS_OPTIONS.get(det.name, {}), **match_opts)
         depth = None
         if m.ok and m.disparity_px is not None:
             # The calibration's offset is in the virtual pixels of its own working focal; scale it here.
@@ -546,5 +564,8 @@ def run_pair(pair_path: str | Path | tuple[str, str], detector, opts: PipelineOp
     if stem_found is not None and stem_found["found"]:
         flags.append("tree depth and base from the stem the pair's dense map found: no trunk or graft box of the "
                      "target (its width is not read)")
+    matched_with = MatchOptions.from_kwargs(match_opts)
+    matching = {"template_blur_px": round(matched_with.template_blur, 3),
+                "smooth_px": matched_with.smooth_sigma_px}
     return TreeResult(str(pair_path), pair, phen, detected, timings, virtual, rect, flags, target, recentred,
-                      stem_found, stem_check, other_stems, stem_map_depth)
+                      stem_found, stem_check, other_stems, stem_map_depth, matching)

@@ -263,3 +263,22 @@ def test_the_ultrawide_warped_while_the_main_photo_decodes_is_the_one_warped_aft
     late = _virtual_pair(pair, main_img, uw_img, main_dec, uw_dec, rotation, distortion, opts)
     assert early.shape == late.ultrawide.shape
     assert np.array_equal(early, late.ultrawide)
+
+
+def test_box_templates_can_be_blurred_like_the_upsampled_ultrawide(full_res_pair):
+    # The ultra-wide reaches the virtual focal upsampled 2x (fast mode); match_upsample_blur blurs each template
+    # by 0.35 x 2 px before it is matched (off by default). Mutations caught: the option not handed to the
+    # matcher (the matches come out identical), or the per-tree JSON not saying what the matcher used.
+    from applepheno.device.pipeline import PipelineOptions
+
+    oracle = OracleDetector(full_res_pair / "truth.json")
+    blurred = run_pair(full_res_pair, oracle, PipelineOptions(match_upsample_blur=True))
+    sharp = run_pair(full_res_pair, oracle)
+    assert blurred.as_dict()["matching"]["template_blur_px"] == pytest.approx(0.7, abs=1e-3)
+    assert sharp.as_dict()["matching"]["template_blur_px"] == 0.0
+    pairs = [(a.match.disparity_px, b.match.disparity_px) for a, b in zip(blurred.detections, sharp.detections)
+             if a.match is not None and b.match is not None and a.match.ok and b.match.ok]
+    assert len(pairs) >= 10
+    assert sum(abs(a - b) > 1e-4 for a, b in pairs) >= len(pairs) // 2
+    # the same depths to well within the matching's precision: the blur refines, it does not move the scene
+    assert np.median([abs(a / b - 1) for a, b in pairs]) < 0.02

@@ -101,6 +101,13 @@ class MatchOptions:
     target_upsample: float = 1.0  # virtual px per ultra-wide px (VirtualCamera.ultrawide_scale), if > 1
     template_blur_px: float | None = None  # explicit template blur sigma (input px); overrides the above
 
+    @property
+    def template_blur(self) -> float:
+        """The template's blur sigma in input px: explicit, or 0.35 x the target's upsampling."""
+        if self.template_blur_px is not None:
+            return self.template_blur_px
+        return 0.35 * self.target_upsample if self.target_upsample > 1 else 0.0
+
     @classmethod
     def from_kwargs(cls, options: dict) -> MatchOptions:
         known = {f.name for f in fields(cls)}
@@ -338,9 +345,7 @@ def match_box(main_img: np.ndarray, target_img: np.ndarray, box: Box,
     if min(tw, th) * scale < opt.min_template_px:
         return fail("template too small")
     s_c, s_f = _level_scales(tw, th, scale, opt)
-    template_blur = opt.template_blur_px
-    if template_blur is None:
-        template_blur = 0.35 * opt.target_upsample if opt.target_upsample > 1 else 0.0
+    template_blur = opt.template_blur
     size_t = fr.size(target_img)
 
     def level(s: float, a_lo: float, a_hi: float, e_lo: float,
