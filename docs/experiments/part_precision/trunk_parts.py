@@ -1,6 +1,6 @@
 """Each trunk box of a run matched again under other templates, and its disparity error against the truth: the
 disparity of the trunk's axis at the box's middle row (sim truth.json: trunk_base_mm, trunk_axis_main). The
-near surface the match sees is a trunk radius nearer, 0.02-0.03 px at these depths, left in.
+near surface the match sees is a trunk radius nearer, 0.02-0.04 px at these depths, left in.
 
     python docs/experiments/part_precision/trunk_parts.py PAIRS OUT/variant
 
